@@ -1,0 +1,1 @@
+"""The acoustic core: sound speed equations, Virtual Ocean EOF profiles, the ray tracer and group velocity."""

@@ -1,0 +1,149 @@
+"""Group velocity for one-way travel time ranging: minimal (MBC) and nearest (NBC) bounce criteria.
+
+Given a measured one-way travel time owtt_s between a source at depth z_s and a receiver at depth z_r, and a
+seed range q_hat (the navigation system's extrapolated horizontal range), the estimator traces arrivals on a
+small receiver grid around (q_hat, z_r) and turns the OWTT into a horizontal range r = v * owtt with a
+horizontal group velocity v (thesis sections 5.3-5.4, digest section 7). Arrivals of all grid points are
+pooled, each weighted by its power a^2; the bounce count is surface plus bottom bounces.
+
+- MBC (the field method): the arrivals with the fewest bounces present; v = q_hat sum(a^2) / sum(t a^2),
+  sigma_v = sqrt(sum((t - q_hat/v)^2 a^2) / sum(a^2)) v^2 / q_hat.
+- NBC: for each bounce count j in 0..max_bounces the power-weighted mean delay t_j; the j whose t_j is nearest
+  the measured OWTT is chosen, v = q_hat / t_j, and sigma_v as above over that class.
+- Fallback (no arrival at all on the grid, e.g. a shadow zone): v = harmonic-mean sound speed between the
+  source and receiver depths, sigma_v = NaN, flagged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import GeometryError, RayTraceConfigError
+from .raytrace import Arrivals, Medium, TraceConfig, trace_arrivals
+
+__all__ = ["GroupVelocityConfig", "GroupVelocityEstimate", "estimate_group_velocity", "receiver_grid",
+           "bounce_means", "CRITERIA"]
+
+CRITERIA = ("mbc", "nbc")
+
+
+@dataclass(frozen=True)
+class GroupVelocityConfig:
+    """Receiver grid and bounce classes (defaults: the thesis' 11 x 11 grid over 10 m x 20 m, bounces 0-4)."""
+
+    grid_ranges: int = 11
+    grid_depths: int = 11
+    grid_width_m: float = 10.0
+    grid_height_m: float = 20.0
+    max_bounces: int = 4
+    trace: TraceConfig = field(default_factory=TraceConfig)
+
+    def validate(self) -> None:
+        if self.grid_ranges < 1 or self.grid_depths < 1:
+            raise RayTraceConfigError(f"receiver grid needs at least 1 x 1 points, got {self.grid_ranges} x {self.grid_depths}")
+        if self.grid_width_m < 0 or self.grid_height_m < 0:
+            raise RayTraceConfigError("receiver grid width and height must not be negative")
+        if self.max_bounces < 0:
+            raise RayTraceConfigError(f"max_bounces must be >= 0, got {self.max_bounces}")
+        self.trace.validate()
+
+
+@dataclass(frozen=True)
+class GroupVelocityEstimate:
+    """The outcome of one estimate. Ranges in m, speeds in m/s, times in s."""
+
+    criterion: str
+    group_velocity_mps: float
+    group_velocity_std_mps: float
+    bounces: int  # chosen bounce class; -1 when the fallback was used
+    arrival_count: int  # arrivals in the chosen class (all arrivals on the grid for the fallback: 0)
+    range_m: float  # v * owtt
+    fallback: bool
+    bounce_mean_delay_s: tuple  # power-weighted mean delay per bounce count 0..max_bounces (NaN: none)
+    total_arrivals: int
+
+
+def receiver_grid(seed_range_m: float, receiver_depth_m: float, config: GroupVelocityConfig, bottom_depth_m: float):
+    """(ranges, depths) of the receiver grid centred on (seed range, receiver depth), clipped to the water."""
+    half_w, half_h = config.grid_width_m / 2.0, config.grid_height_m / 2.0
+    ranges = seed_range_m + np.linspace(-half_w, half_w, config.grid_ranges) if config.grid_ranges > 1 else np.array([seed_range_m])
+    depths = receiver_depth_m + np.linspace(-half_h, half_h, config.grid_depths) if config.grid_depths > 1 else np.array([receiver_depth_m])
+    ranges = ranges[ranges > 0.0]
+    depths = np.unique(np.clip(depths, 0.0, bottom_depth_m))
+    return ranges, depths
+
+
+def bounce_means(arrivals: Arrivals, max_bounces: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per bounce count 0..max_bounces: power-weighted mean delay (NaN if none), total power, arrival count."""
+    bounces = arrivals.bounces
+    power = arrivals.amplitude**2
+    means = np.full(max_bounces + 1, np.nan)
+    powers = np.zeros(max_bounces + 1)
+    counts = np.zeros(max_bounces + 1, dtype=np.int64)
+    for j in range(max_bounces + 1):
+        mask = bounces == j
+        if np.any(mask) and power[mask].sum() > 0:
+            powers[j] = power[mask].sum()
+            means[j] = float(np.sum(arrivals.delay_s[mask] * power[mask]) / powers[j])
+            counts[j] = int(mask.sum())
+    return means, powers, counts
+
+
+def _speed_and_std(seed_range_m: float, delay: np.ndarray, power: np.ndarray) -> tuple[float, float, float]:
+    mean_delay = float(np.sum(delay * power) / np.sum(power))
+    v = seed_range_m / mean_delay
+    spread = np.sqrt(np.sum((delay - seed_range_m / v) ** 2 * power) / np.sum(power))
+    return v, float(spread * v * v / seed_range_m), mean_delay
+
+
+def estimate_group_velocity(
+    medium: Medium,
+    source_depth_m: float,
+    receiver_depth_m: float,
+    seed_range_m: float,
+    owtt_s: float,
+    config: GroupVelocityConfig = GroupVelocityConfig(),
+    arrivals: Arrivals | None = None,
+) -> dict[str, GroupVelocityEstimate]:
+    """MBC and NBC estimates for one OWTT (both from one ray trace). Pass `arrivals` to reuse a trace."""
+    config.validate()
+    if not seed_range_m > 0 or not np.isfinite(seed_range_m):
+        raise GeometryError(f"seed range must be a positive number of metres, got {seed_range_m}")
+    if not owtt_s > 0 or not np.isfinite(owtt_s):
+        raise GeometryError(f"one-way travel time must be positive, got {owtt_s} s")
+    if arrivals is None:
+        ranges, depths = receiver_grid(seed_range_m, receiver_depth_m, config, medium.bottom_depth_m)
+        arrivals = trace_arrivals(medium, source_depth_m, ranges, depths, config.trace)
+    means, _, counts = bounce_means(arrivals, config.max_bounces)
+    if len(arrivals) == 0:
+        v = medium_harmonic_speed(medium, source_depth_m, receiver_depth_m)
+        fallback = GroupVelocityEstimate("", v, float("nan"), -1, 0, v * owtt_s, True, tuple(means), 0)
+        return {name: _renamed(fallback, name) for name in CRITERIA}
+    power = arrivals.amplitude**2
+    bounces = arrivals.bounces
+    results = {}
+    fewest = int(bounces.min())
+    mask = bounces == fewest
+    v, std, _ = _speed_and_std(seed_range_m, arrivals.delay_s[mask], power[mask])
+    results["mbc"] = GroupVelocityEstimate("mbc", v, std, fewest, int(mask.sum()), v * owtt_s, False, tuple(means), len(arrivals))
+    if np.all(np.isnan(means)):
+        # Only arrivals with more than max_bounces bounces: NBC has nothing to choose from, use MBC's class.
+        results["nbc"] = _renamed(results["mbc"], "nbc")
+    else:
+        chosen = int(np.nanargmin(np.abs(means - owtt_s)))
+        mask = bounces == chosen
+        v, std, _ = _speed_and_std(seed_range_m, arrivals.delay_s[mask], power[mask])
+        results["nbc"] = GroupVelocityEstimate("nbc", v, std, chosen, int(counts[chosen]), v * owtt_s, False, tuple(means), len(arrivals))
+    return results
+
+
+def _renamed(estimate: GroupVelocityEstimate, criterion: str) -> GroupVelocityEstimate:
+    return GroupVelocityEstimate(criterion, *(getattr(estimate, f) for f in GroupVelocityEstimate.__dataclass_fields__ if f != "criterion"))
+
+
+def medium_harmonic_speed(medium: Medium, z1_m: float, z2_m: float) -> float:
+    from .profile import harmonic_mean_speed
+
+    return harmonic_mean_speed(medium.depth_m, medium.c_mps, z1_m, z2_m)

@@ -1,0 +1,299 @@
+"""Ray tracing in a range-independent ocean with a pressure-release surface and a flat reflecting bottom.
+
+Public API (all depths in m positive down, ranges in m, times in s, angles in degrees from the horizontal,
+**positive pointing down**, as in BELLHOP):
+
+- `Medium.from_profile(profile, bottom_depth_m)`: the layered medium a profile becomes;
+- `trace_arrivals(medium, source_depth_m, ranges_m, depths_m, config)`: eigenray arrivals on a receiver grid;
+- `trace_paths(medium, source_depth_m, angles_deg, max_range_m)`: ray paths for figures;
+- `timefronts(medium, source_depth_m, angles_deg, times_s)`: where each ray is at given travel times.
+
+Medium. The profile is sampled onto a 1 m grid from the surface to the bottom with its interpolant
+(not-a-knot spline by default, as in the published BELLHOP runs) and treated as piecewise linear between
+those samples, exactly as BELLHOP does with a 1 m SSP. Adjacent 1 m layers are then merged wherever the
+merged layer stays within `layer_tolerance_mps` (default 0.002 m/s) of every 1 m sample: the deep ocean
+needs a few dozen layers, not thousands, and the travel-time change is below a microsecond per second.
+
+Rays. Inside a linear layer a ray is a circular arc with closed-form range, time and arc length, so rays
+are exact (see `_kernels.py`); with a flat bottom each ray repeats one half-cycle, so its cost does not
+grow with range and no ray is ever traced beyond the receivers.
+
+Amplitude model. Each ray is a Gaussian beam in depth (BELLHOP's "geometric Gaussian beam"): at range r it
+carries the geometric spreading amplitude 1/sqrt(r |dz/dtheta0|) for a unit source at 1 m, where
+dz/dtheta0 (the vertical ray-tube width per radian of launch angle) comes analytically from dr/dp of
+each layer; its vertical half-width is |dz/dtheta0| d_theta0 (at least `min_beam_width_m`, default
+pi * wavelength as in BELLHOP) and contributes to receivers within `beam_window_sigmas` of it, with a
+delay corrected to the receiver depth by the vertical slowness. Losses: surface reflection |R| = 1
+(pressure release, phase flip is irrelevant to power); bottom reflection |R| of a fluid half-space (default
+1510 m/s, density ratio 1.0, 2 dB per wavelength, as in the ICEX20 BELLHOP runs); Thorp volume absorption
+at the carrier frequency along the arc length. Consecutive rays with the same path topology at a receiver
+form one arrival (an eigenray); its amplitude is their coherent sum.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _kernels as K
+from .errors import GeometryError, RayTraceConfigError
+from .profile import Interpolation, SoundSpeedProfile
+
+__all__ = [
+    "TraceConfig",
+    "Medium",
+    "Arrivals",
+    "RayPaths",
+    "trace_arrivals",
+    "trace_paths",
+    "timefronts",
+    "thorp_db_per_km",
+    "launch_fan_deg",
+]
+
+
+def thorp_db_per_km(frequency_hz: float) -> float:
+    """Thorp (1967) volume absorption in dB/km at `frequency_hz` (includes the 0.003 dB/km low-frequency term)."""
+    f = frequency_hz / 1000.0
+    f2 = f * f
+    return 0.11 * f2 / (1.0 + f2) + 44.0 * f2 / (4100.0 + f2) + 2.75e-4 * f2 + 0.003
+
+
+def launch_fan_deg(min_deg: float, max_deg: float, num_rays: int) -> np.ndarray:
+    """Evenly spaced launch angles (degrees, positive down), both ends included."""
+    return np.linspace(min_deg, max_deg, num_rays)
+
+
+@dataclass(frozen=True)
+class TraceConfig:
+    """Every knob of the tracer in one place (defaults reproduce the ICEX20 BELLHOP settings)."""
+
+    min_angle_deg: float = -60.0
+    max_angle_deg: float = 60.0
+    num_rays: int = 3600
+    frequency_hz: float = 10_000.0
+    bottom_sound_speed_mps: float = 1510.0
+    bottom_density_ratio: float = 1.0
+    bottom_attenuation_db_per_wavelength: float = 2.0
+    absorption: bool = True  # Thorp volume absorption at frequency_hz
+    beam_window_sigmas: float = 4.0
+    min_beam_width_m: float | None = None  # None: pi * wavelength at the source
+    arrival_capacity_per_receiver: int = 64
+
+    def validate(self) -> None:
+        if not (-89.9 <= self.min_angle_deg < self.max_angle_deg <= 89.9):
+            raise RayTraceConfigError(
+                f"launch angles must satisfy -89.9 <= min < max <= 89.9 deg, got {self.min_angle_deg}..{self.max_angle_deg}"
+            )
+        if self.num_rays < 2:
+            raise RayTraceConfigError(f"num_rays must be at least 2, got {self.num_rays}")
+        if not self.frequency_hz > 0:
+            raise RayTraceConfigError(f"frequency_hz must be positive, got {self.frequency_hz}")
+        if not self.beam_window_sigmas > 0:
+            raise RayTraceConfigError(f"beam_window_sigmas must be positive, got {self.beam_window_sigmas}")
+        if self.min_beam_width_m is not None and not self.min_beam_width_m > 0:
+            raise RayTraceConfigError(f"min_beam_width_m must be positive, got {self.min_beam_width_m}")
+        if not self.bottom_sound_speed_mps > 0 or not self.bottom_density_ratio > 0:
+            raise RayTraceConfigError("bottom sound speed and density ratio must be positive")
+
+    def launch_angles_deg(self) -> np.ndarray:
+        fan = launch_fan_deg(self.min_angle_deg, self.max_angle_deg, self.num_rays)
+        # A perfectly horizontal ray sits on its own turning point; nudge it by a negligible angle.
+        return np.where(np.abs(fan) < 1e-9, 1e-9, fan)
+
+
+@dataclass(frozen=True, eq=False)
+class Medium:
+    """A layered, range-independent water column from the surface (node 0 at 0 m) to a flat bottom."""
+
+    depth_m: np.ndarray
+    c_mps: np.ndarray
+    name: str = "medium"
+
+    @property
+    def bottom_depth_m(self) -> float:
+        return float(self.depth_m[-1])
+
+    @classmethod
+    def from_profile(
+        cls,
+        profile: SoundSpeedProfile,
+        bottom_depth_m: float,
+        method: Interpolation = "spline",
+        grid_step_m: float = 1.0,
+        layer_tolerance_mps: float = 0.002,
+    ) -> "Medium":
+        """Sample `profile` every `grid_step_m` to the bottom with `method`, then merge layers within tolerance."""
+        if not bottom_depth_m > 0:
+            raise GeometryError(f"bottom depth must be positive, got {bottom_depth_m} m")
+        sampled = profile.on_uniform_grid(bottom_depth_m, grid_step_m, method)
+        keep = K.simplify_polyline(sampled.depth_m, sampled.c_mps, float(layer_tolerance_mps))
+        return cls(np.ascontiguousarray(sampled.depth_m[keep]), np.ascontiguousarray(sampled.c_mps[keep]), profile.name)
+
+    def sound_speed(self, depth_m) -> np.ndarray:
+        return np.interp(depth_m, self.depth_m, self.c_mps)
+
+    def with_source(self, source_depth_m: float) -> tuple[np.ndarray, np.ndarray, int]:
+        """Node arrays with the source depth inserted as a node (the profile is unchanged), and its index."""
+        zs = float(source_depth_m)
+        if not (0.0 < zs < self.bottom_depth_m):
+            raise GeometryError(f"source depth {zs} m is outside the water column (0, {self.bottom_depth_m}) m")
+        i = int(np.searchsorted(self.depth_m, zs))
+        if i < self.depth_m.size and abs(self.depth_m[i] - zs) < 1e-9:
+            return self.depth_m, self.c_mps, i
+        z = np.insert(self.depth_m, i, zs)
+        c = np.insert(self.c_mps, i, float(np.interp(zs, self.depth_m, self.c_mps)))
+        return np.ascontiguousarray(z), np.ascontiguousarray(c), i
+
+
+@dataclass(frozen=True, eq=False)
+class Arrivals:
+    """Arrivals at a receiver grid: one row per eigenray per receiver (arrays of equal length)."""
+
+    ranges_m: np.ndarray  # the grid's ranges
+    depths_m: np.ndarray  # the grid's depths
+    range_index: np.ndarray
+    depth_index: np.ndarray
+    delay_s: np.ndarray
+    amplitude: np.ndarray  # pressure amplitude re a unit source at 1 m
+    launch_angle_deg: np.ndarray  # positive down
+    arrival_angle_deg: np.ndarray  # positive down
+    surface_bounces: np.ndarray
+    bottom_bounces: np.ndarray
+    upper_turning_points: np.ndarray
+    lower_turning_points: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.delay_s.size)
+
+    @property
+    def bounces(self) -> np.ndarray:
+        """Surface plus bottom bounces (the bounce count of the group velocity criteria)."""
+        return self.surface_bounces + self.bottom_bounces
+
+    def at(self, range_index: int, depth_index: int) -> "Arrivals":
+        """The arrivals of one receiver."""
+        return self._subset((self.range_index == range_index) & (self.depth_index == depth_index))
+
+    def _subset(self, mask: np.ndarray) -> "Arrivals":
+        return Arrivals(
+            self.ranges_m, self.depths_m,
+            *(getattr(self, name)[mask] for name in _ARRIVAL_COLUMNS),
+        )
+
+
+_ARRIVAL_COLUMNS = (
+    "range_index", "depth_index", "delay_s", "amplitude", "launch_angle_deg", "arrival_angle_deg",
+    "surface_bounces", "bottom_bounces", "upper_turning_points", "lower_turning_points",
+)
+
+
+def _checked_grid(values, what: str, low: float, high: float, strict_low: bool) -> np.ndarray:
+    array = np.atleast_1d(np.asarray(values, dtype=np.float64))
+    if array.ndim != 1 or array.size == 0 or not np.all(np.isfinite(array)):
+        raise GeometryError(f"{what} must be a non-empty 1-D array of finite values, got {values!r}")
+    too_low = array <= low if strict_low else array < low
+    if np.any(too_low) or np.any(array > high):
+        raise GeometryError(f"{what} must lie in {'(' if strict_low else '['}{low:g}, {high:g}] m, got {array.min():g}..{array.max():g} m")
+    return np.ascontiguousarray(array)
+
+
+def trace_arrivals(
+    medium: Medium,
+    source_depth_m: float,
+    ranges_m,
+    depths_m,
+    config: TraceConfig = TraceConfig(),
+) -> Arrivals:
+    """Eigenray arrivals from a source at `source_depth_m` on the grid `ranges_m` x `depths_m`."""
+    config.validate()
+    z, c, source_index = medium.with_source(source_depth_m)
+    ranges = _checked_grid(ranges_m, "receiver ranges", 0.0, 1e6, strict_low=True)
+    depths = _checked_grid(depths_m, "receiver depths", 0.0, medium.bottom_depth_m, strict_low=False)
+    angles = np.radians(config.launch_angles_deg())
+    d_angle = float(angles[1] - angles[0])
+    wavelength = float(c[source_index]) / config.frequency_hz
+    sigma_min = config.min_beam_width_m if config.min_beam_width_m is not None else math.pi * wavelength
+    absorption = thorp_db_per_km(config.frequency_hz) / 1000.0 if config.absorption else 0.0
+    capacity = config.arrival_capacity_per_receiver * ranges.size * depths.size
+    while True:
+        table = np.empty((capacity, 10))
+        count = K.trace_arrivals(
+            z, c, source_index, angles, d_angle, ranges, depths, float(sigma_min), absorption,
+            config.bottom_sound_speed_mps, config.bottom_attenuation_db_per_wavelength,
+            config.bottom_density_ratio, config.beam_window_sigmas, table, capacity,
+        )
+        if count >= 0:
+            break
+        capacity *= 4
+    table = table[:count]
+    return Arrivals(
+        ranges_m=ranges,
+        depths_m=depths,
+        range_index=table[:, 0].astype(np.int64),
+        depth_index=table[:, 1].astype(np.int64),
+        delay_s=table[:, 2].copy(),
+        amplitude=table[:, 3].copy(),
+        launch_angle_deg=np.degrees(table[:, 4]),
+        arrival_angle_deg=np.degrees(table[:, 5]),
+        surface_bounces=table[:, 6].astype(np.int64),
+        bottom_bounces=table[:, 7].astype(np.int64),
+        upper_turning_points=table[:, 8].astype(np.int64),
+        lower_turning_points=table[:, 9].astype(np.int64),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class RayPaths:
+    """Ray positions sampled in range: arrays of shape (num_rays, num_ranges)."""
+
+    launch_angle_deg: np.ndarray
+    range_m: np.ndarray
+    depth_m: np.ndarray
+    travel_time_s: np.ndarray
+    surface_bounces: np.ndarray
+    bottom_bounces: np.ndarray
+
+
+def _positions(medium: Medium, source_depth_m: float, angles_deg, ranges_m) -> tuple[np.ndarray, np.ndarray]:
+    z, c, source_index = medium.with_source(source_depth_m)
+    angles = np.atleast_1d(np.asarray(angles_deg, dtype=np.float64))
+    if np.any(np.abs(angles) >= 90.0):
+        raise GeometryError(f"launch angles must be within (-90, 90) deg, got {angles.min()}..{angles.max()}")
+    angles = np.where(np.abs(angles) < 1e-9, 1e-9, angles)
+    ranges = np.ascontiguousarray(np.asarray(ranges_m, dtype=np.float64))
+    out = np.empty((angles.size, ranges.size, K.NUM_OUT))
+    K.trace_positions(z, c, source_index, np.radians(angles), ranges, out)
+    return angles, out
+
+
+def trace_paths(medium: Medium, source_depth_m: float, angles_deg, max_range_m: float, step_m: float = 5.0) -> RayPaths:
+    """Ray paths from the source to `max_range_m`, sampled every `step_m` of range (exact at each sample)."""
+    if not max_range_m > 0 or not step_m > 0:
+        raise GeometryError(f"max range and step must be positive, got {max_range_m}, {step_m}")
+    ranges = np.append(np.arange(0.0, max_range_m, step_m), max_range_m)
+    angles, out = _positions(medium, source_depth_m, angles_deg, ranges)
+    r = np.broadcast_to(ranges, out.shape[:2]).copy()
+    return RayPaths(
+        angles, r, out[:, :, K.OUT_Z], out[:, :, K.OUT_TAU],
+        out[:, :, K.OUT_NSURF].astype(np.int64), out[:, :, K.OUT_NBOT].astype(np.int64),
+    )
+
+
+def timefronts(medium: Medium, source_depth_m: float, angles_deg, times_s) -> tuple[np.ndarray, np.ndarray]:
+    """(range_m, depth_m), each of shape (num_angles, num_times): ray positions at the given travel times."""
+    z, c, source_index = medium.with_source(source_depth_m)
+    angles = np.atleast_1d(np.asarray(angles_deg, dtype=np.float64))
+    angles = np.where(np.abs(angles) < 1e-9, 1e-9, angles)
+    times = np.ascontiguousarray(np.atleast_1d(np.asarray(times_s, dtype=np.float64)))
+    ranges = np.empty((angles.size, times.size))
+    depths = np.empty_like(ranges)
+    out = np.empty((1, K.NUM_OUT))
+    for i, angle in enumerate(np.radians(angles)):
+        K.range_at_time(z, c, source_index, float(angle), times, ranges[i])
+        for k in range(times.size):
+            K.trace_positions(z, c, source_index, np.array([angle]), ranges[i, k : k + 1], out[None])
+            depths[i, k] = out[0, K.OUT_Z]
+    return ranges, depths

@@ -1,0 +1,13 @@
+from pathlib import Path
+
+import pytest
+
+from onboard.fielddata import default_data_dir
+
+
+@pytest.fixture(scope="session")
+def data_dir() -> Path:
+    path = default_data_dir()
+    if not (path / "modem_events.csv").is_file():
+        pytest.fail(f"ICEX20 data not found at {path}; set VO_DATA_DIR")
+    return path

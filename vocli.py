@@ -1,0 +1,155 @@
+"""The `vo` command: one entry point, subcommands imported lazily.
+
+This module is the composition root. Each subcommand imports only what it needs, so `vo gvel` (what the
+vehicle runs) never imports topside, hwsim or a plotting library.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def _data_dir(args) -> Path:
+    from onboard.fielddata import default_data_dir
+
+    return Path(args.data) if args.data else default_data_dir()
+
+
+def _cmd_replay(args) -> int:
+    from topside import replay
+
+    data = _data_dir(args)
+    events = replay.load_events(data)
+    if args.limit:
+        events = [e for e in events if e.owtt_s <= args.max_owtt][: args.limit]
+    media = replay.icex20_media(data)
+    results = replay.run_replay(
+        events, media, seeds=args.seeds, profiles=args.profiles, max_owtt_s=args.max_owtt,
+        workers=args.workers, progress=not args.quiet and sys.stderr.isatty() or args.progress,
+    )
+    stats = replay.summarize(results)
+    if args.csv:
+        replay.write_csv(results, Path(args.csv))
+    if args.plot:
+        from topside.figures import plot_replay_errors
+
+        plot_replay_errors(results, Path(args.plot))
+    if args.json:
+        print(replay.stats_json(stats))
+        return 0
+    reference = replay.recorded_insitu_stats(events, args.max_owtt) if "insitu" in args.seeds else []
+    print(replay.format_tables(stats, reference))
+    anomaly = replay.format_anomaly(results)
+    if anomaly:
+        print(anomaly)
+    if args.csv:
+        print(f"per-event results: {args.csv}")
+    if args.plot:
+        print(f"figure: {args.plot}")
+    return 0
+
+
+def _weights(text: str | None):
+    if text is None:
+        return None
+    return [float(v) for v in text.split(",") if v.strip()]
+
+
+def _cmd_gvel(args) -> int:
+    from onboard.acoustics.gvel import GroupVelocityConfig, estimate_group_velocity
+    from onboard.acoustics.raytrace import Medium, TraceConfig
+    from onboard.acoustics.vofile import read_vo_file
+
+    eof_set = read_vo_file(args.vo)
+    medium = Medium.from_profile(eof_set.profile(_weights(args.weights)), args.bottom, args.interpolation)
+    config = GroupVelocityConfig(trace=TraceConfig(num_rays=args.rays))
+    estimates = estimate_group_velocity(medium, args.source_depth, args.receiver_depth, args.seed_range, args.owtt, config)
+    print(f"EOF set 0x{eof_set.set_id:08x}, OWTT {args.owtt:.6f} s, seed range {args.seed_range:.2f} m")
+    for name, e in estimates.items():
+        flag = " (fallback: harmonic mean speed)" if e.fallback else ""
+        print(f"{name}: v = {e.group_velocity_mps:.3f} +- {e.group_velocity_std_mps:.3f} m/s, bounces {e.bounces},"
+              f" {e.arrival_count} arrivals, range {e.range_m:.2f} m{flag}")
+    return 0
+
+
+def _cmd_vofile(args) -> int:
+    from onboard.acoustics.vofile import read_vo_file
+
+    eof_set = read_vo_file(args.file)
+    print(f"{args.file}: EOF-set id 0x{eof_set.set_id:08x}, {eof_set.num_eofs} EOFs on {eof_set.num_depth} levels"
+          f" ({eof_set.depth_m[0]:g}..{eof_set.depth_m[-1]:g} m)")
+    for k in range(eof_set.num_eofs):
+        x = eof_set.kde_weight_mps[k]
+        print(f"  EOF {k + 1}: KDE support {x[0]:.3f}..{x[-1]:.3f} m/s")
+    return 0
+
+
+def _cmd_warmup(args) -> int:
+    """Compile every numba kernel into the on-disk cache (first start after install)."""
+    import numpy as np
+
+    from onboard.acoustics.gvel import GroupVelocityConfig, estimate_group_velocity
+    from onboard.acoustics.raytrace import Medium, TraceConfig, timefronts, trace_paths
+
+    medium = Medium(np.array([0.0, 50.0, 1000.0]), np.array([1440.0, 1445.0, 1460.0]))
+    estimate_group_velocity(medium, 30.0, 30.0, 1000.0, 0.7, GroupVelocityConfig(trace=TraceConfig(num_rays=50)))
+    trace_paths(medium, 30.0, [-5.0, 5.0], 500.0)
+    timefronts(medium, 30.0, [-5.0, 5.0], [0.1])
+    print("numba kernels compiled and cached")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="vo", description="Virtual Ocean: adaptive acoustic navigation under ice")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("replay", help="run the group velocity estimator over the ICEX20 modem events")
+    p.add_argument("--data", help="folder with the ICEX20 files (default: $VO_DATA_DIR or ../shared/data/icex20)")
+    p.add_argument("--seeds", type=lambda s: tuple(s.split(",")), default=("gps", "insitu"), help="gps,insitu")
+    p.add_argument("--profiles", type=lambda s: tuple(s.split(",")), default=("baseline", "weighted", "hycom"))
+    p.add_argument("--max-owtt", type=float, default=4.0, help="discard events with a longer OWTT (s)")
+    p.add_argument("--limit", type=int, default=0, help="only the first N events (quick look)")
+    p.add_argument("--workers", type=int, default=2, help="threads (the kernels release the GIL)")
+    p.add_argument("--json", action="store_true", help="print the statistics as JSON rows")
+    p.add_argument("--csv", help="write per-event results to this CSV file")
+    p.add_argument("--plot", help="draw range error against OWTT into this PNG (needs matplotlib)")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--progress", action="store_true", help="progress line even when stderr is not a terminal")
+    p.set_defaults(func=_cmd_replay)
+
+    p = sub.add_parser("gvel", help="one OWTT to range with the ray-traced group velocity (MBC and NBC)")
+    p.add_argument("--vo", required=True, help="Virtual Ocean NetCDF file")
+    p.add_argument("--weights", help="comma-separated EOF weights (default: all zero)")
+    p.add_argument("--source-depth", type=float, required=True, help="m")
+    p.add_argument("--receiver-depth", type=float, required=True, help="m")
+    p.add_argument("--seed-range", type=float, required=True, help="extrapolated horizontal range q_hat, m")
+    p.add_argument("--owtt", type=float, required=True, help="measured one-way travel time, s")
+    p.add_argument("--bottom", type=float, default=2680.0, help="flat bottom depth, m")
+    p.add_argument("--interpolation", default="spline", choices=("linear", "pchip", "spline"))
+    p.add_argument("--rays", type=int, default=3600)
+    p.set_defaults(func=_cmd_gvel)
+
+    p = sub.add_parser("vofile", help="describe a Virtual Ocean (EOF set) file")
+    p.add_argument("file")
+    p.set_defaults(func=_cmd_vofile)
+
+    p = sub.add_parser("warmup", help="compile the numba kernels into the on-disk cache")
+    p.set_defaults(func=_cmd_warmup)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    from onboard.acoustics.errors import AcousticsError
+
+    try:
+        return args.func(args)
+    except AcousticsError as exc:
+        print(f"vo {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
