@@ -1,0 +1,327 @@
+"""Message schemas in TOML with DCCL's vocabulary, validated at load (errors name the file and the key path).
+
+A file holds `[[message]]` tables. Message keys: `name`, `id` (0-32767; omit for a message used only as a field
+type), `max_bytes`, `codec_version` (4 default; 3 and 2 accepted), `codec_group` ("dccl.presence" for presence
+bits on every optional field), `omit_id`, `sequence_field` (the field the replay guard checks). Each message has
+`[[message.field]]` tables in wire order with keys: `name`, `type` (int32, int64, uint32, uint64, double, float,
+bool, enum, string, bytes, or a message name), `label` (required, optional, repeated), `min`, `max`, `precision`
+or `resolution`, `max_length`, `max_repeat`, `min_repeat`, `in_head`, `codec` (dccl.default4, dccl.time,
+dccl.static with `static_value`, dccl.presence), `num_days` (time codec), `values` (enum: names with numbers, in
+declaration order), `packed_enum`, `oneof` (v4 group name), `omit`, `units`, `description`.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import SchemaError
+from .bitio import ceil_log2
+from .fields import BoolCodec, EnumCodec, FieldCodec, NumericCodec, StaticCodec, StringCodec, TimeCodec
+
+INTEGER_TYPES = {"int32": (-(2**31), 2**31 - 1), "int64": (-(2**63), 2**63 - 1), "uint32": (0, 2**32 - 1), "uint64": (0, 2**64 - 1)}
+SCALAR_TYPES = set(INTEGER_TYPES) | {"double", "float", "bool", "enum", "string", "bytes"}
+LABELS = ("required", "optional", "repeated")
+CODECS = ("dccl.default2", "dccl.default3", "dccl.default4", "dccl.time", "dccl.static", "dccl.presence")
+MESSAGE_KEYS = {"name", "id", "max_bytes", "codec_version", "codec_group", "omit_id", "sequence_field", "field", "description"}
+FIELD_KEYS = {"name", "type", "label", "min", "max", "precision", "resolution", "max_length", "max_repeat", "min_repeat",
+              "in_head", "codec", "static_value", "num_days", "values", "packed_enum", "oneof", "omit", "units", "description"}
+
+
+@dataclass
+class FieldDef:
+    name: str
+    type: str
+    label: str
+    codec: FieldCodec | None  # None for omitted fields
+    in_head: bool = False
+    oneof: str | None = None
+    presence: bool = False
+    omit: bool = False
+    max_repeat: int = 1
+    min_repeat: int = 0
+    message: "MessageSchema | None" = None  # for embedded messages
+    units: str = ""
+    version: int = 4  # codec_version of the message that holds the field
+    raw: dict = field(default_factory=dict)
+
+
+@dataclass
+class MessageSchema:
+    name: str
+    id: int | None
+    max_bytes: int | None
+    version: int
+    fields: list[FieldDef]
+    omit_id: bool = False
+    sequence_field: str | None = None
+    source: str = ""
+    oneofs: dict = field(default_factory=dict)  # group -> [member names], declaration order
+
+    @property
+    def id_bits(self) -> int:
+        if self.omit_id or self.id is None:
+            return 0
+        return 8 if self.id < 128 else 16
+
+
+class SchemaSet(dict):
+    """Message schemas by name, with a lookup by id."""
+
+    def by_id(self) -> dict[int, MessageSchema]:
+        return {m.id: m for m in self.values() if m.id is not None and not m.omit_id}
+
+
+def load_schema(*paths: str | Path) -> SchemaSet:
+    """Load and validate one or more schema files into one set (names and ids must be unique across them)."""
+    entries = []
+    for path in paths:
+        path = Path(path)
+        try:
+            document = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise SchemaError("no such file", str(path)) from None
+        except tomllib.TOMLDecodeError as exc:
+            raise SchemaError(f"not valid TOML ({exc})", str(path)) from None
+        unknown = set(document) - {"message"}
+        if unknown:
+            raise SchemaError(f"unknown top-level key(s) {sorted(unknown)}", str(path))
+        for index, message in enumerate(document.get("message", [])):
+            entries.append((str(path), index, message))
+    return build_schema_set(entries)
+
+
+def loads_schema(text: str, source: str = "<string>") -> SchemaSet:
+    try:
+        document = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SchemaError(f"not valid TOML ({exc})", source) from None
+    return build_schema_set([(source, i, m) for i, m in enumerate(document.get("message", []))])
+
+
+def build_schema_set(entries) -> SchemaSet:
+    raw_by_name = {}
+    for source, index, raw in entries:
+        key = f"message[{index}]"
+        name = raw.get("name")
+        if not isinstance(name, str) or not name.isidentifier():
+            raise SchemaError(f"message needs a `name` that is an identifier, got {name!r}", source, key)
+        if name in raw_by_name:
+            raise SchemaError(f"message name {name!r} defined twice", source, f"message[{name}]")
+        if name in SCALAR_TYPES:
+            raise SchemaError(f"message name {name!r} shadows a field type", source, f"message[{name}]")
+        unknown = set(raw) - MESSAGE_KEYS
+        if unknown:
+            raise SchemaError(f"unknown key(s) {sorted(unknown)}", source, f"message[{name}]")
+        raw_by_name[name] = (source, raw)
+    built: dict[str, MessageSchema] = {}
+    building: set[str] = set()
+
+    def build(name: str) -> MessageSchema:
+        if name in built:
+            return built[name]
+        source, raw = raw_by_name[name]
+        if name in building:
+            raise SchemaError("messages may not contain themselves (recursive definition)", source, f"message[{name}]")
+        building.add(name)
+        built[name] = _build_message(name, source, raw, raw_by_name, build)
+        building.discard(name)
+        return built[name]
+
+    schemas = SchemaSet()
+    ids: dict[int, str] = {}
+    for name in raw_by_name:
+        schema = build(name)
+        schemas[name] = schema
+        if schema.id is not None and not schema.omit_id:
+            if schema.id in ids:
+                raise SchemaError(f"id {schema.id} already used by {ids[schema.id]}", schema.source, f"message[{name}].id")
+            ids[schema.id] = name
+    from .sizes import message_size
+
+    for schema in schemas.values():
+        if schema.max_bytes is not None:
+            worst = message_size(schema)[1]
+            if worst > schema.max_bytes:
+                raise SchemaError(f"worst-case size {worst} bytes exceeds max_bytes {schema.max_bytes}", schema.source,
+                                  f"message[{schema.name}].max_bytes")
+    return schemas
+
+
+def _number(raw: dict, key: str, source: str, where: str) -> float:
+    value = raw.get(key)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise SchemaError(f"`{key}` must be a finite number, got {value!r}", source, f"{where}.{key}")
+    return value
+
+
+def _resolution(raw: dict, source: str, where: str, integer: bool) -> float:
+    if "precision" in raw and "resolution" in raw:
+        raise SchemaError("set `precision` or `resolution`, not both", source, where)
+    if "resolution" in raw:
+        res = _number(raw, "resolution", source, where)
+        if res <= 0:
+            raise SchemaError("`resolution` must be positive", source, f"{where}.resolution")
+        for key in ("min", "max"):
+            if key in raw:
+                ratio = raw[key] / res
+                if abs(ratio - round(ratio)) > 1e-10 * max(1.0, abs(ratio)):
+                    raise SchemaError(f"`{key}` {raw[key]} is not a multiple of resolution {res}", source, f"{where}.{key}")
+        return float(res)
+    precision = raw.get("precision", 0)
+    if not isinstance(precision, int) or isinstance(precision, bool):
+        raise SchemaError(f"`precision` must be an integer, got {precision!r}", source, f"{where}.precision")
+    if integer and precision > 0:
+        precision = 0  # an integer cannot carry decimals
+    return 10.0 ** (-precision)
+
+
+def _build_field(message: str, source: str, raw: dict, version: int, group_presence: bool, raw_by_name, build) -> FieldDef:
+    fname = raw.get("name")
+    where = f"message[{message}].field[{fname}]"
+    if not isinstance(fname, str) or not fname.isidentifier():
+        raise SchemaError(f"field needs a `name` that is an identifier, got {fname!r}", source, f"message[{message}].field")
+    unknown = set(raw) - FIELD_KEYS
+    if unknown:
+        raise SchemaError(f"unknown key(s) {sorted(unknown)}", source, where)
+    ftype = raw.get("type")
+    if ftype not in SCALAR_TYPES and ftype not in raw_by_name:
+        raise SchemaError(f"unknown type {ftype!r} (a scalar type or a message defined in the schema)", source, f"{where}.type")
+    oneof = raw.get("oneof")
+    label = raw.get("label", "optional" if oneof else None)
+    if label not in LABELS:
+        raise SchemaError(f"`label` must be one of {LABELS}, got {label!r}", source, f"{where}.label")
+    codec_name = raw.get("codec", f"dccl.default{version}")
+    if codec_name not in CODECS:
+        raise SchemaError(f"unknown codec {codec_name!r}; supported: {CODECS}", source, f"{where}.codec")
+    if oneof is not None:
+        if version < 4:
+            raise SchemaError("`oneof` needs codec_version 4", source, f"{where}.oneof")
+        if label != "optional":
+            raise SchemaError("oneof members are optional, never required or repeated", source, f"{where}.label")
+    max_repeat, min_repeat = 1, 0
+    if label == "repeated":
+        max_repeat = raw.get("max_repeat")
+        if not isinstance(max_repeat, int) or max_repeat < 1:
+            raise SchemaError(f"repeated fields need `max_repeat` >= 1, got {max_repeat!r}", source, f"{where}.max_repeat")
+        min_repeat = raw.get("min_repeat", 0)
+        if not isinstance(min_repeat, int) or not 0 <= min_repeat <= max_repeat:
+            raise SchemaError(f"`min_repeat` must be in 0..max_repeat, got {min_repeat!r}", source, f"{where}.min_repeat")
+    sub = None
+    if raw.get("omit", False):
+        codec = None
+    elif codec_name == "dccl.static":
+        if "static_value" not in raw:
+            raise SchemaError("dccl.static needs `static_value`", source, f"{where}.static_value")
+        codec = StaticCodec(fname, _static_value(ftype, raw["static_value"], source, where))
+    elif codec_name == "dccl.time":
+        if ftype not in ("double", "int64", "uint64"):
+            raise SchemaError("dccl.time needs type double (s) or (u)int64 (us)", source, f"{where}.type")
+        integer = ftype != "double"
+        codec = TimeCodec(fname, integer, _resolution(raw, source, where, integer), int(raw.get("num_days", 1)))
+    elif ftype in INTEGER_TYPES or ftype in ("double", "float"):
+        codec = _numeric(fname, ftype, raw, source, where)
+    elif ftype == "bool":
+        codec = BoolCodec(fname)
+    elif ftype == "enum":
+        codec = _enum(fname, raw, source, where)
+    elif ftype in ("string", "bytes"):
+        max_length = raw.get("max_length")
+        if not isinstance(max_length, int) or max_length < 1:
+            raise SchemaError(f"{ftype} fields need `max_length` >= 1, got {max_length!r}", source, f"{where}.max_length")
+        if version == 2 and ftype == "string" and max_length > 255:
+            raise SchemaError("codec_version 2 strings are limited to 255 bytes", source, f"{where}.max_length")
+        codec = StringCodec(fname, max_length, version, ftype == "string")
+    else:
+        sub = build(ftype)
+        from .message import MessageFieldCodec
+
+        codec = MessageFieldCodec(fname, sub, version)
+    presence = label == "optional" and oneof is None and (codec_name == "dccl.presence" or group_presence) and version >= 3
+    if codec_name == "dccl.presence" and version < 3:
+        raise SchemaError("dccl.presence needs codec_version 3 or 4", source, f"{where}.codec")
+    return FieldDef(fname, ftype, label, codec, bool(raw.get("in_head", False)), oneof, presence, bool(raw.get("omit", False)),
+                    max_repeat, min_repeat, sub, raw.get("units", ""), version, raw)
+
+
+def _static_value(ftype: str, value, source: str, where: str):
+    try:
+        if ftype in INTEGER_TYPES:
+            return int(value)
+        if ftype in ("double", "float"):
+            return float(value)
+        if ftype == "bool":
+            return value if isinstance(value, bool) else str(value).lower() == "true"
+        return str(value)
+    except (TypeError, ValueError):
+        raise SchemaError(f"static_value {value!r} does not fit type {ftype}", source, f"{where}.static_value") from None
+
+
+def _numeric(fname: str, ftype: str, raw: dict, source: str, where: str) -> NumericCodec:
+    low, high = _number(raw, "min", source, where), _number(raw, "max", source, where)
+    if not low < high:
+        raise SchemaError(f"`min` {low} must be below `max` {high}", source, where)
+    integer = ftype in INTEGER_TYPES
+    if integer:
+        type_low, type_high = INTEGER_TYPES[ftype]
+        if low != int(low) or high != int(high):
+            raise SchemaError(f"{ftype} bounds must be whole numbers, got {low}..{high}", source, where)
+        if low < type_low or high > type_high:
+            raise SchemaError(f"bounds {low}..{high} exceed the {ftype} range", source, where)
+        low, high = int(low), int(high)
+    res = _resolution(raw, source, where, integer)
+    if math.log2(high - low) - math.log2(res) > 53:
+        raise SchemaError("range over resolution needs more than 53 bits (a double's significand)", source, where)
+    return NumericCodec(fname, low, high, res, integer, single=ftype == "float")
+
+
+def _enum(fname: str, raw: dict, source: str, where: str) -> EnumCodec:
+    values = raw.get("values")
+    if not isinstance(values, dict) or not values:
+        raise SchemaError("enum fields need `values`, a table of names and numbers", source, f"{where}.values")
+    for label, number in values.items():
+        if not isinstance(number, int) or isinstance(number, bool):
+            raise SchemaError(f"enum value {label!r} needs an integer number, got {number!r}", source, f"{where}.values.{label}")
+    if len(set(values.values())) != len(values):
+        raise SchemaError("enum numbers must be unique", source, f"{where}.values")
+    return EnumCodec(fname, values, bool(raw.get("packed_enum", True)))
+
+
+def _build_message(name: str, source: str, raw: dict, raw_by_name, build) -> MessageSchema:
+    where = f"message[{name}]"
+    version = raw.get("codec_version", 4)
+    if version not in (2, 3, 4):
+        raise SchemaError(f"codec_version must be 4 (default), 3 or 2, got {version!r}", source, f"{where}.codec_version")
+    message_id = raw.get("id")
+    if message_id is not None and (not isinstance(message_id, int) or not 0 <= message_id <= 32767):
+        raise SchemaError(f"id must be an integer 0..32767, got {message_id!r}", source, f"{where}.id")
+    max_bytes = raw.get("max_bytes")
+    if max_bytes is not None and (not isinstance(max_bytes, int) or max_bytes < 1):
+        raise SchemaError(f"max_bytes must be a positive integer, got {max_bytes!r}", source, f"{where}.max_bytes")
+    group = raw.get("codec_group")
+    if group not in (None, "dccl.presence", "dccl.default4", "dccl.default3", "dccl.default2"):
+        raise SchemaError(f"unsupported codec_group {group!r}", source, f"{where}.codec_group")
+    raw_fields = raw.get("field", [])
+    if not isinstance(raw_fields, list):
+        raise SchemaError("`field` must be an array of tables ([[message.field]])", source, f"{where}.field")
+    fields = [_build_field(name, source, f, version, group == "dccl.presence", raw_by_name, build) for f in raw_fields]
+    names = [f.name for f in fields]
+    duplicates = {n for n in names if names.count(n) > 1}
+    if duplicates:
+        raise SchemaError(f"duplicate field name(s) {sorted(duplicates)}", source, where)
+    oneofs: dict[str, list[str]] = {}
+    for f in fields:
+        if f.oneof:
+            oneofs.setdefault(f.oneof, []).append(f.name)
+        if f.in_head:
+            if f.codec is None or f.label == "repeated" or f.oneof or f.codec.min_bits(f.label == "optional") != f.codec.max_bits(f.label == "optional"):
+                raise SchemaError("in_head fields must have a fixed size (not repeated, not variable-length, not oneof)",
+                                  source, f"{where}.field[{f.name}].in_head")
+    sequence_field = raw.get("sequence_field")
+    if sequence_field is not None:
+        target = next((f for f in fields if f.name == sequence_field), None)
+        if target is None or target.label != "required" or not isinstance(target.codec, NumericCodec) or not target.codec.integer:
+            raise SchemaError("sequence_field must name a required integer field", source, f"{where}.sequence_field")
+    return MessageSchema(name, message_id, max_bytes, version, fields, bool(raw.get("omit_id", False)), sequence_field, source, oneofs)
