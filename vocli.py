@@ -101,6 +101,74 @@ def _cmd_warmup(args) -> int:
     return 0
 
 
+def _cmd_codec(args) -> int:
+    import json
+
+    from codec.bits import Codec, load_schema
+    from codec.bits.jsonvalues import from_json, to_json
+    from codec.errors import CodecError
+
+    try:
+        schemas = load_schema(*args.schema.split(","))
+        codec = Codec(schemas)
+        if args.action == "size":
+            names = [args.args[0]] if args.args else [n for n, s in schemas.items() if s.id is not None]
+            for name in names:
+                low, high = codec.size(name)
+                schema = codec.schema(name)
+                limit = f" / max_bytes {schema.max_bytes}" if schema.max_bytes else ""
+                print(f"{name} (id {schema.id}): {low}..{high} bytes{limit}")
+        elif args.action == "encode":
+            if len(args.args) != 2:
+                raise CodecError("usage: vo codec encode SCHEMA.toml MESSAGE '<json>'")
+            name, text = args.args
+            try:
+                values = json.loads(text)
+            except json.JSONDecodeError as exc:
+                raise CodecError(f"values are not valid JSON: {exc}") from None
+            print(codec.encode(name, from_json(codec.schema(name), values), policy=args.policy).hex())
+        elif args.action == "decode":
+            if len(args.args) != 1:
+                raise CodecError("usage: vo codec decode SCHEMA.toml HEX")
+            try:
+                data = bytes.fromhex(args.args[0])
+            except ValueError:
+                raise CodecError(f"not a hex string: {args.args[0]!r}") from None
+            messages = codec.decode_all(data, policy=args.policy, now_s=args.now)
+            out = [{"message": m.name, "values": to_json(m.values), "bytes": m.size} for m in messages]
+            print(json.dumps(out[0] if len(out) == 1 else out, indent=2))
+    except CodecError as exc:
+        print(f"vo codec {args.action}: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _cmd_nmea_check(args) -> int:
+    from codec.nmea import Checksum, LineFramer, NmeaError, parse_typed
+
+    framer = LineFramer()
+    counts = {"parsed": 0, "unknown": 0, "error": 0}
+    with open(args.file, "rb") as handle:
+        lines = framer.feed(handle.read() + b"\n")
+    policy = Checksum.ALLOW_MISSING if args.allow_missing_checksum else Checksum.REQUIRE
+    for number, line in enumerate(lines, start=1):
+        try:
+            typed = parse_typed(line, policy)
+        except NmeaError as exc:
+            counts["error"] += 1
+            print(f"{number}: error: {type(exc).__name__}: {exc.reason}: {line}")
+            continue
+        known = not hasattr(typed, "talker")
+        counts["parsed" if known else "unknown"] += 1
+        print(f"{number}: {'parsed' if known else 'unknown sentence'}: {typed}")
+    for error in framer.pop_errors():
+        counts["error"] += 1
+        print(f"framing error: {error}")
+    print(f"{counts['parsed']} parsed, {counts['unknown']} unknown, {counts['error']} errors"
+          f" ({framer.garbage_bytes} garbage bytes skipped)")
+    return 1 if counts["error"] else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vo", description="Virtual Ocean: adaptive acoustic navigation under ice")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -134,6 +202,20 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("vofile", help="describe a Virtual Ocean (EOF set) file")
     p.add_argument("file")
     p.set_defaults(func=_cmd_vofile)
+
+    p = sub.add_parser("codec", help="size, encode or decode bit-packed messages (DCCL v4 compatible)")
+    p.add_argument("action", choices=("size", "encode", "decode"))
+    p.add_argument("schema", help="schema TOML file(s), comma-separated")
+    p.add_argument("args", nargs="*", help="size: [MESSAGE]; encode: MESSAGE JSON; decode: HEX")
+    p.add_argument("--policy", default="strict", choices=("strict", "clamp", "dccl"), help="out-of-range handling")
+    p.add_argument("--now", type=float, default=None, help="reference time for time-of-day fields (s since epoch)")
+    p.set_defaults(func=_cmd_codec)
+
+    p = sub.add_parser("nmea", help="check a file of Micro-Modem sentences")
+    p.add_argument("action", choices=("check",))
+    p.add_argument("file")
+    p.add_argument("--allow-missing-checksum", action="store_true", help="accept sentences without *hh (host input)")
+    p.set_defaults(func=_cmd_nmea_check)
 
     p = sub.add_parser("warmup", help="compile the numba kernels into the on-disk cache")
     p.set_defaults(func=_cmd_warmup)

@@ -34,6 +34,8 @@ class FieldSpec:
     width: int | None = None
     values: tuple[str, ...] = ()
     description: str = ""
+    min: float | None = None
+    max: float | None = None
 
 
 @dataclass(frozen=True)
@@ -82,7 +84,7 @@ def _field_spec(raw: dict, where: str) -> FieldSpec:
     return FieldSpec(
         name=raw["name"], type=raw["type"], unit=raw.get("unit", ""), optional=bool(raw.get("optional", False)),
         decimals=raw.get("decimals"), width=raw.get("width"), values=tuple(raw.get("values", ())),
-        description=raw.get("description", ""),
+        description=raw.get("description", ""), min=raw.get("min"), max=raw.get("max"),
     )
 
 
@@ -182,6 +184,12 @@ def _from_text(spec: FieldSpec, text: str):
     raise ValueError(f"unknown type {kind}")
 
 
+def _checked(spec: FieldSpec, value):
+    if spec.min is not None and value < spec.min or spec.max is not None and value > spec.max:
+        raise ValueError(f"outside {spec.min}..{spec.max}")
+    return value
+
+
 def interpret(sentence: Sentence, line: str = ""):
     """The typed view of a known sentence, or None if the table does not know its address."""
     spec = TABLE.get(sentence.address)
@@ -200,7 +208,7 @@ def interpret(sentence: Sentence, line: str = ""):
                 continue
             raise FieldError(f"{spec.name}.{field.name}: required field is empty", line, spec.name, field.name, text)
         try:
-            values[field.name] = _from_text(field, text)
+            values[field.name] = _checked(field, _from_text(field, text))
         except ValueError as exc:
             raise FieldError(f"{spec.name}.{field.name}: {text!r} is not a valid {field.type} ({exc})", line, spec.name, field.name, text) from None
     extra = tuple(fields[len(layout.fields):])
@@ -213,6 +221,10 @@ def _to_text(spec: FieldSpec, value) -> str:
         if not spec.optional:
             raise FieldError(f"field {spec.name} is required", field=spec.name)
         return ""
+    try:
+        _checked(spec, value)
+    except ValueError as exc:
+        raise FieldError(f"field {spec.name}: {value!r} is {exc}", field=spec.name, raw=str(value)) from None
     if kind in ("int", "clock_mode"):
         return str(int(value))
     if kind == "float":
@@ -243,8 +255,9 @@ def _fraction(microsecond: int, decimals: int) -> str:
     return "." + f"{microsecond:06d}"[:decimals]
 
 
-def build(name: str, version: int | None = None, checksum_kind: str = "xor", **values) -> Sentence:
-    """A sentence of the table from typed values; unknown names and missing required values raise FieldError."""
+def build(name: str, version: int | None = None, checksum_kind: str = "xor", /, **values) -> Sentence:
+    """A sentence of the table from typed values; unknown names and missing required values raise FieldError.
+    The first three parameters are positional-only, so a field may itself be called `name`."""
     spec = TABLE.get(name)
     if spec is None:
         raise FieldError(f"no sentence {name!r} in the table", sentence=name)

@@ -89,17 +89,17 @@ def parse(line: str | bytes, checksum: Checksum = Checksum.REQUIRE) -> Sentence:
     if any(not (32 <= ord(ch) < 127) for ch in text):
         raise MalformedSentenceError("non-printable or non-ASCII character in sentence", line)
     star = text.rfind("*")
-    if star >= 0:
-        body, tail = text[1:star], text[star + 1 :]
-        if "*" in body:
-            raise MalformedSentenceError("more than one '*' in sentence", line)
-        kind = _verify_checksum(body, tail, line)
-    else:
-        if checksum is Checksum.REQUIRE:
-            raise ChecksumError("checksum required but missing", line)
-        body, kind = text[1:], "none"
+    body, tail = (text[1:star], text[star + 1 :]) if star >= 0 else (text[1:], None)
+    if "*" in body:
+        raise MalformedSentenceError("more than one '*' in sentence", line)
     parts = body.split(",")
     _check_address(parts[0], line)
+    if tail is not None:
+        kind = _verify_checksum(body, tail, line)
+    elif checksum is Checksum.REQUIRE:
+        raise ChecksumError("checksum required but missing", line)
+    else:
+        kind = "none"
     return Sentence(parts[0][:2], parts[0][2:], tuple(parts[1:]), kind)
 
 
