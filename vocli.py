@@ -169,6 +169,59 @@ def _cmd_nmea_check(args) -> int:
     return 1 if counts["error"] else 0
 
 
+def _cmd_hwsim(args) -> int:
+    import signal
+
+    from hwsim.errors import ScenarioError
+    from hwsim.scenario import load_scenario
+    from hwsim.sim import Simulator
+
+    overrides = {}
+    for key, value in (("drop_byte_probability", args.drop_bytes), ("corrupt_byte_probability", args.corrupt_bytes),
+                       ("garbage_line_interval_s", args.garbage_every), ("frame_corruption_probability", args.corrupt_frames),
+                       ("lose_pps_at_s", args.lose_pps_at), ("clock_skew_ppm", args.skew_ppm)):
+        if value is not None:
+            overrides[key] = value
+    if args.reopen_at:
+        overrides["reopen_pty_at_s"] = tuple(args.reopen_at)
+    if args.stall:
+        overrides["stall"] = tuple(float(v) for v in args.stall.split(","))
+    if args.fault_nodes:
+        overrides["nodes"] = tuple(args.fault_nodes.split(","))
+    try:
+        scenario = load_scenario(args.scenario, overrides)
+        sim = Simulator(scenario, speed=args.speed, data_dir=Path(args.data) if args.data else None,
+                        replay_csv=Path(args.replay) if args.replay else None, seed=args.seed,
+                        run_dir=Path(args.run_dir) if args.run_dir else None)
+    except (ScenarioError, OSError) as exc:
+        print(f"vo hwsim: error: {exc}", file=sys.stderr)
+        return 2
+    stop = {"signal": None}
+
+    def on_signal(number, _frame):
+        stop["signal"] = number
+        sim.stop()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    map_path = sim.write_port_map(Path(args.map) if args.map else None)
+    print(f"hwsim {scenario.name}: speed x{args.speed:g}, port map {map_path}")
+    for name, entry in sim.port_map().items():
+        print(f"  {name:<10} modem {entry['modem_id']:>3}  {entry['link']} -> {entry['device']}")
+    sys.stdout.flush()
+    sim.start(args.duration)
+    try:
+        while sim._thread.is_alive():
+            sim._thread.join(timeout=0.2)
+    finally:
+        sim.stop()
+        simulated = sim.clock.now() - sim.clock.start
+        print(f"hwsim stopped after {simulated:.0f} simulated s: {sim.stats.transmissions} transmissions, {sim.stats.receptions}"
+              f" receptions, {sim.stats.replayed} replayed; {sim.cpu_seconds_per_sim_hour():.1f} CPU s per simulated hour")
+        sim.close()
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vo", description="Virtual Ocean: adaptive acoustic navigation under ice")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -216,6 +269,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file")
     p.add_argument("--allow-missing-checksum", action="store_true", help="accept sentences without *hh (host input)")
     p.set_defaults(func=_cmd_nmea_check)
+
+    p = sub.add_parser("hwsim", help="virtual Micro-Modems on ptys joined by a ray-traced acoustic channel")
+    p.add_argument("--scenario", required=True, help="scenario TOML (e.g. firmware_configs/scenarios/icex20.toml)")
+    p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
+    p.add_argument("--map", help="write the node -> device map (JSON) here (default: RUN_DIR/ports.json)")
+    p.add_argument("--run-dir", help="folder for the port links and map (default: a new temporary folder)")
+    p.add_argument("--replay", help="deliver the receptions of modem_events.csv instead of computing the channel")
+    p.add_argument("--data", help="ICEX20 data folder (default: $VO_DATA_DIR or ../shared/data/icex20)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--drop-bytes", type=float, help="fault: probability of dropping each byte to the host")
+    p.add_argument("--corrupt-bytes", type=float, help="fault: probability of corrupting each byte to the host")
+    p.add_argument("--garbage-every", type=float, help="fault: inject a garbage line every S simulated seconds")
+    p.add_argument("--corrupt-frames", type=float, help="fault: probability that a received frame fails its CRC")
+    p.add_argument("--reopen-at", type=float, action="append", help="fault: close and reopen the ptys at T s (repeatable)")
+    p.add_argument("--stall", help="fault: START,DURATION in s: the port neither reads nor writes")
+    p.add_argument("--lose-pps-at", type=float, help="fault: the modems lose their PPS at T s")
+    p.add_argument("--skew-ppm", type=float, help="fault: clock drift (ppm) once PPS is lost")
+    p.add_argument("--fault-nodes", help="comma-separated nodes the faults apply to (default: all)")
+    p.set_defaults(func=_cmd_hwsim)
 
     p = sub.add_parser("warmup", help="compile the numba kernels into the on-disk cache")
     p.set_defaults(func=_cmd_warmup)

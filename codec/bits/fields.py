@@ -13,6 +13,7 @@ from __future__ import annotations
 import enum
 import math
 import struct
+import time
 from dataclasses import dataclass
 
 from ..errors import DecodeError, OutOfRangeError
@@ -159,7 +160,7 @@ class TimeCodec(NumericCodec):
         value = super().decode(reader, optional, ctx)
         if value is None:
             return None
-        now = ctx.now_s if ctx.now_s is not None else __import__("time").time()
+        now = ctx.now_s if ctx.now_s is not None else time.time()
         now_units = now * 1_000_000 if self.integer else now
         turns = round((now_units - value) / self.period)
         full = value + turns * self.period

@@ -1,0 +1,518 @@
+"""A sans-I/O WHOI Micro-Modem 2: host sentences in, host sentences and acoustic packets out.
+
+The modem never touches a port or reads a clock. Its `env` gives it the simulation time (`env.now()`), a timer
+(`env.schedule(at, callback)`), the acoustic channel (`env.transmit(packet)`), the host port
+(`env.host_write(bytes)`) and a seeded random generator. The simulator calls `host_bytes` with what the host wrote
+and `acoustic_arrival` when a packet reaches this modem's receiver.
+
+What is emulated (sentences from codec/nmea/sentences.toml):
+- boot banner `$CAREV` (INIT, then AUV), and `$CAREV` after each cycle when NVRAM `REV=1`;
+- `$CCCFG` / `$CCCFQ` (one name, `ALL` or `TOP` as a burst) -> `$CACFG`; NVRAM persists for the life of the node;
+- clock: `$CCCLK` -> `$CACLK`, `$CCTMS` (mode 0 now / mode 1 on the next PPS edge, 2 s timeout) -> `$CATMS` (+ `$CATMG`
+  when the clock source changes), `$CCTMQ` -> `$CATMQ`;
+- data cycles for rates 0-6 with the rate table's frame sizes and counts: `$CCCYC` -> `$CACYC` -> `$CADRQ` per frame
+  -> `$CCTXD` -> `$CATXD` (a `$CCTXD` before `$CCCYC` pre-loads frame 1), `$CATXP`/`$CATXF`/`$CAXST`; polls (ADR1 =
+  remote) make the remote collect from its host; receivers print `$CARXP`, `$CACYC`, `$CARXD` per good frame or
+  `$CAMSG,BAD_CRC`, then `$CACST` with TOA, clock/TOA mode and SNR; `$CAACK` for acknowledged frames;
+- `$CCMPC` two-way ping -> `$CAMPC`, `$CAMPA` at every hearer, `$CAMPR` with the one-way time at the originator
+  (empty at third parties); `$CCMUC` -> `$CAMUC`, `$CAMUA`, `$CAMUR`;
+- REMUS transponder interrogation `$CCPDT` -> `$SNPDT` -> `$SNTTA` (nodes with a `transponder_channel` answer);
+- synchronous navigation: with NVRAM `SNV=1` a data packet leaves on the next PPS edge of the modem clock;
+- host errors: `$CAERR,<time>,NMEA,<n>,<text>` with n = 10 bad checksum, 11 malformed, 12 unknown command (the
+  firmware's number), 13 bad field, 15 command buffer full (10, 11, 13 and 15 are hwsim's own numbering), plus
+  `$CAERR,<time>,DATA_TIMEOUT,<frame>,...` when the host does not answer a `$CADRQ` within `DTO` s.
+Commands are handled one at a time (`command_time_s` each) from a bounded queue, so a host that does not wait for
+echoes sees its commands handled in order and, past the queue, refused.
+
+Deliberately not emulated: FSK's separate cycle-init mini-packet before rate-0 data (the cycle rides with the data
+packet), FDP (`$CCTDP`/`$CARDP`), `$CCPNT` narrowband pings, `$CCMSC` sleep/reboot, `$CATOA` timing beyond its TOA,
+`$CABBD` and firmware update sentences; these get `$CAERR ... Unknown command`.
+"""
+
+from __future__ import annotations
+
+import collections
+import datetime as dt
+import math
+from dataclasses import dataclass, replace
+
+from codec.errors import ChecksumError, FieldError, NmeaError
+from codec.nmea import Checksum, LineFramer, build, encode_line, interpret, parse
+
+from .channel import Reception, frame_success_probability
+from .clock import ModemClock
+from .scenario import ModemSpec, NodeSpec
+
+UTC = dt.timezone.utc
+BROADCAST = 0
+ERR_CHECKSUM, ERR_MALFORMED, ERR_UNKNOWN, ERR_FIELD, ERR_QUEUE = 10, 11, 12, 13, 15
+
+
+@dataclass
+class Packet:
+    """One acoustic transmission. Times are true (simulation) time."""
+
+    kind: str  # data, poll, ack, ping, ping_reply, mini, mini_reply, pdt, pdt_reply
+    src: int
+    dest: int
+    rate: int = 0
+    frames: tuple = ()
+    ack: bool = False
+    value: int = 0
+    frames_requested: int = 0
+    num_bytes: int = 0
+    duration_s: float = 0.4
+    tx_time: float = 0.0
+    origin: str = ""
+
+    @property
+    def psk(self) -> bool:
+        return self.kind in ("data", "poll") and self.rate > 0
+
+
+def _iso(modem_s: float) -> dt.datetime:
+    return dt.datetime.fromtimestamp(modem_s, UTC)
+
+
+class MicroModem:
+    def __init__(self, node: NodeSpec, spec: ModemSpec, env, frame_corruption_probability: float = 0.0):
+        self.node, self.spec, self.env = node, spec, env
+        self.defaults = dict(spec.nvram) | dict(node.nvram) | {"SRC": node.modem_id}
+        self.nvram = dict(self.defaults)
+        self.clock = ModemClock(node.clock.pps, node.clock.offset_s, node.clock.drift_ppm, env.now())
+        self.framer = LineFramer()
+        self.queue: collections.deque[str] = collections.deque()
+        self.handling = False
+        self.frame_corruption_probability = frame_corruption_probability
+        self.preloaded: bytes | None = None
+        self.cycle: dict | None = None  # the data cycle being collected from the host
+        self.transmitting_until = 0.0
+        self.receiving_until = 0.0
+        self.ping_sent_at: float | None = None  # modem time of our last ping / mini / pdt
+        self.pdt_replies: dict = {}
+        self.counters = collections.Counter()
+
+    # --- host side -------------------------------------------------------------------------------------------------
+
+    @property
+    def src(self) -> int:
+        return self.nvram["SRC"]
+
+    def modem_time(self, true_s: float | None = None) -> float:
+        return self.clock.time(self.env.now() if true_s is None else true_s)
+
+    def _hhmmss(self, true_s: float | None = None) -> dt.time:
+        return _iso(self.modem_time(true_s)).time().replace(microsecond=0)
+
+    def emit(self, sentence: str, version: int | None = None, /, **values) -> None:
+        self.env.host_write(encode_line(build(sentence, version, "xor", **values)))
+        self.counters[sentence] += 1
+
+    def error(self, module: str, number, message: str) -> None:
+        self.emit("CAERR", time=self._hhmmss(), module=module, number=str(number), message=message)
+
+    def boot(self) -> None:
+        self.emit("CAREV", time=self._hhmmss(), ident="INIT", revision=self.spec.revision)
+        self.emit("CAREV", time=self._hhmmss(), ident="AUV", revision=self.spec.revision)
+
+    def host_bytes(self, data: bytes) -> None:
+        for line in self.framer.feed(data):
+            if len(self.queue) >= self.spec.command_queue:
+                self.counters["refused"] += 1
+                self.error("NMEA", ERR_QUEUE, "Command buffer full")
+                continue
+            self.queue.append(line)
+            self._next_command()
+        for _ in self.framer.pop_errors():
+            self.error("NMEA", ERR_MALFORMED, "Line too long")
+
+    def _next_command(self) -> None:
+        if self.handling or not self.queue:
+            return
+        self.handling = True
+        line = self.queue.popleft()
+        self.env.schedule(self.env.now() + self.spec.command_time_s, lambda: self._handle(line))
+
+    def _handle(self, line: str) -> None:
+        self.handling = False
+        try:
+            self._dispatch(line)
+        finally:
+            self._next_command()
+
+    def _dispatch(self, line: str) -> None:
+        try:
+            sentence = parse(line, Checksum.ALLOW_MISSING)
+        except ChecksumError:
+            self.error("NMEA", ERR_CHECKSUM, "Bad checksum")
+            return
+        except NmeaError:
+            self.error("NMEA", ERR_MALFORMED, "Malformed sentence")
+            return
+        handler = getattr(self, "_cmd_" + sentence.address, None)
+        if handler is None or sentence.talker != "CC":
+            self.error("NMEA", ERR_UNKNOWN, "Unknown command")
+            return
+        try:
+            typed = interpret(sentence, line)
+        except FieldError as exc:
+            self.error("NMEA", ERR_FIELD, f"Bad field {exc.field or ''}".strip())
+            return
+        handler(typed)
+
+    # --- configuration and clock --------------------------------------------------------------------------------------
+
+    def _cmd_CCCFG(self, cmd) -> None:
+        if cmd.name == "ALL" and cmd.value == "0":
+            self.nvram = dict(self.defaults)
+            self.emit("CACFG", name=cmd.name, value=cmd.value)
+            return
+        if cmd.name not in self.nvram:
+            self.error("CFG", 1, f"Unknown parameter {cmd.name}")
+            return
+        try:
+            value = int(cmd.value)
+        except ValueError:
+            self.error("NMEA", ERR_FIELD, "Bad field value")
+            return
+        self.nvram[cmd.name] = value
+        self.emit("CACFG", name=cmd.name, value=str(value))
+
+    def _cmd_CCCFQ(self, cmd) -> None:
+        if cmd.name in ("ALL", "TOP"):
+            for i, (name, value) in enumerate(sorted(self.nvram.items())):
+                self.env.schedule(self.env.now() + 0.01 * i, lambda n=name, v=value: self.emit("CACFG", name=n, value=str(v)))
+        elif cmd.name in self.nvram:
+            self.emit("CACFG", name=cmd.name, value=str(self.nvram[cmd.name]))
+        else:
+            self.error("CFG", 1, f"Unknown parameter {cmd.name}")
+
+    def _cmd_CCCLK(self, cmd) -> None:
+        try:
+            when = dt.datetime(cmd.year, cmd.month, cmd.day, cmd.hour, cmd.minute, cmd.second, tzinfo=UTC)
+        except ValueError:
+            self.error("NMEA", ERR_FIELD, "Bad field date")
+            return
+        self.clock.set(self.env.now(), when.timestamp())
+        self.emit("CACLK", year=cmd.year, month=cmd.month, day=cmd.day, hour=cmd.hour, minute=cmd.minute, second=cmd.second)
+
+    def _cmd_CCTMS(self, cmd) -> None:
+        target = cmd.time.timestamp()
+        if cmd.mode == 0:
+            at = self.clock.last_second_edge(self.env.now()) if self.clock.pps else self.env.now()
+            self._set_clock(at, target)
+        elif not self.clock.pps:
+            self.env.schedule(self.env.now() + 2.0, lambda: self.emit("CATMS", timed_out=1, time=None))
+        else:
+            edge = math.floor(self.env.now()) + 1.0  # the next external PPS edge (true seconds)
+            self.env.schedule(edge, lambda: self._set_clock(edge, target))
+
+    def _set_clock(self, true_s: float, modem_s: float) -> None:
+        before = self.clock.clock_source
+        self.clock.set(true_s, modem_s)
+        self.emit("CATMS", timed_out=0, time=_iso(modem_s).replace(microsecond=0))
+        if before != self.clock.clock_source:
+            self._clock_status("CATMG")
+
+    def _clock_status(self, name: str) -> None:
+        self.emit(name, time=_iso(self.modem_time()).replace(microsecond=0), clock_source=self.clock.clock_source,
+                  pps_source=self.clock.pps_source)
+
+    def _cmd_CCTMQ(self, cmd) -> None:
+        self.env.schedule(self.env.now() + self.spec.clock_query_latency_s, lambda: self._clock_status("CATMQ"))
+
+    def clock_mode(self) -> int:
+        return self.clock.mode_bits() if self.nvram.get("TMB", 1) else self.clock.mode_enum()
+
+    # --- data cycles ---------------------------------------------------------------------------------------------------
+
+    def _busy(self) -> bool:
+        return self.cycle is not None or self.env.now() < self.transmitting_until
+
+    def _cmd_CCCYC(self, cmd) -> None:
+        if cmd.rate not in self.spec.rates:
+            self.error("NMEA", ERR_FIELD, "Bad field rate")
+            return
+        if self._busy():
+            self.error("CYC", 1, "Modem busy")
+            return
+        frames = max(1, min(cmd.num_frames, self.spec.rates[cmd.rate].max_frames))
+        self.emit("CACYC", cmd=cmd.cmd, src=cmd.src, dest=cmd.dest, rate=cmd.rate, ack=cmd.ack, num_frames=frames)
+        if cmd.src == self.src:
+            self._collect(cmd.dest, cmd.rate, bool(cmd.ack), frames)
+        elif cmd.dest == self.src:
+            packet = Packet("poll", cmd.src, cmd.dest, cmd.rate, frames_requested=frames, ack=bool(cmd.ack),
+                            duration_s=self.spec.mini_packet_s, num_bytes=0)
+            self._transmit(packet, sync=False)
+        else:
+            self.error("CYC", 2, "Cycle neither from nor to this modem")
+
+    def _collect(self, dest: int, rate: int, ack: bool, frames: int) -> None:
+        self.cycle = {"dest": dest, "rate": rate, "ack": ack, "frames": frames, "data": [], "token": object()}
+        if self.preloaded is not None:
+            self.cycle["data"].append(self.preloaded)
+            self.preloaded = None
+        self._request_frame()
+
+    def _request_frame(self) -> None:
+        cycle = self.cycle
+        number = len(cycle["data"]) + 1
+        if number > cycle["frames"]:
+            self._send_cycle()
+            return
+        size = self.spec.rates[cycle["rate"]].frame_bytes
+        self.emit("CADRQ", time=self._hhmmss(), src=self.src, dest=cycle["dest"], ack=int(cycle["ack"]), num_bytes=size, frame=number)
+        token = cycle["token"] = object()
+        self.env.schedule(self.env.now() + self.nvram["DTO"], lambda: self._data_timeout(token, number))
+
+    def _data_timeout(self, token, number: int) -> None:
+        if self.cycle is not None and self.cycle["token"] is token:
+            self.cycle = None
+            self.emit("CAERR", time=self._hhmmss(), module="DATA_TIMEOUT", number=str(number), message="Data timeout")
+
+    def _cmd_CCTXD(self, cmd) -> None:
+        data = cmd.data or b""
+        if self.cycle is None:
+            size = self.spec.rates[0].frame_bytes
+            self.preloaded = data[:size]
+            self.emit("CATXD", src=cmd.src, dest=cmd.dest, ack=cmd.ack, num_bytes=len(self.preloaded))
+            return
+        size = self.spec.rates[self.cycle["rate"]].frame_bytes
+        if len(data) > size:
+            self.error("NMEA", ERR_FIELD, f"Bad field data: {len(data)} bytes > {size}")
+            data = data[:size]
+        self.cycle["token"] = object()  # the pending request is answered
+        self.emit("CATXD", src=cmd.src, dest=cmd.dest, ack=cmd.ack, num_bytes=len(data))
+        if not data:
+            self._send_cycle()
+            return
+        self.cycle["data"].append(data)
+        self._request_frame()
+
+    def _send_cycle(self) -> None:
+        cycle, self.cycle = self.cycle, None
+        frames = tuple(cycle["data"])
+        if not frames:
+            return
+        rate = cycle["rate"]
+        num_bytes = sum(len(f) for f in frames)
+        packet = Packet("data", self.src, cycle["dest"], rate, frames, cycle["ack"], frames_requested=cycle["frames"],
+                        num_bytes=num_bytes, duration_s=self.spec.packet_duration_s(rate, max(num_bytes, 1)))
+        self._transmit(packet, sync=bool(self.nvram.get("SNV", 0)))
+
+    def _transmit(self, packet: Packet, sync: bool) -> None:
+        start = self.clock.next_second_edge(self.env.now()) if sync else self.env.now()
+        self.transmitting_until = start + packet.duration_s
+        self.env.schedule(start, lambda: self._transmit_now(packet))
+
+    def _transmit_now(self, packet: Packet) -> None:
+        now = self.env.now()
+        packet = replace(packet, tx_time=now, origin=self.node.name)
+        self.transmitting_until = now + packet.duration_s
+        if packet.kind in ("ping", "mini"):
+            self.ping_sent_at = self.modem_time(now)
+        self.emit("CATXP", num_bytes=packet.num_bytes)
+        self.env.transmit(packet)
+        self.env.schedule(now + packet.duration_s, lambda: self._transmit_done(packet))
+
+    def _transmit_done(self, packet: Packet) -> None:
+        self.emit("CATXF", num_bytes=packet.num_bytes)
+        version = self.nvram.get("XST", 6)
+        values = dict(date=_iso(self.modem_time(packet.tx_time)).date(), time=_iso(self.modem_time(packet.tx_time)).time(),
+                      clock_mode=self.clock_mode(), mode=0, probe_length=200, bandwidth=5000, carrier=25000, rate=packet.rate,
+                      src=packet.src, dest=packet.dest, ack=int(packet.ack), num_frames_expected=packet.frames_requested,
+                      num_frames_sent=len(packet.frames), packet_type=self._packet_type(packet), num_bytes=packet.num_bytes)
+        if version >= 7:
+            values["carrier_actual"] = 25000
+        self.emit("CAXST", version, **values)
+        self._cycle_done()
+
+    def _cycle_done(self) -> None:
+        if self.nvram.get("REV", 0):
+            self.emit("CAREV", time=self._hhmmss(), ident="AUV", revision=self.spec.revision)
+
+    @staticmethod
+    def _packet_type(packet: Packet) -> int:
+        if packet.kind == "data":
+            return 3 if packet.rate > 0 else 1
+        return 2  # FSK mini-packet
+
+    # --- pings, mini-packets, transponders ------------------------------------------------------------------------------
+
+    def _cmd_CCMPC(self, cmd) -> None:
+        self.emit("CAMPC", src=cmd.src, dest=cmd.dest)
+        if cmd.src != self.src or self._busy():
+            self.error("MPC", 1, "Modem busy" if self._busy() else "Ping source is not this modem")
+            return
+        self._transmit(Packet("ping", self.src, cmd.dest, duration_s=self.spec.mini_packet_s), sync=False)
+
+    def _cmd_CCMUC(self, cmd) -> None:
+        if not 0 <= cmd.data <= 0x1FFF:
+            self.error("NMEA", ERR_FIELD, "Bad field data")
+            return
+        self.emit("CAMUC", src=cmd.src, dest=cmd.dest, data=cmd.data)
+        self._transmit(Packet("mini", self.src, cmd.dest, value=cmd.data, duration_s=self.spec.mini_packet_s), sync=False)
+
+    def _cmd_CCPDT(self, cmd) -> None:
+        self.emit("SNPDT", group=cmd.group, channel=cmd.channel, sync=cmd.sync, sync_timeout=cmd.sync_timeout, timeout=cmd.timeout,
+                  enable_a=cmd.enable_a, enable_b=cmd.enable_b, enable_c=cmd.enable_c, enable_d=cmd.enable_d)
+        enabled = [cmd.enable_a, cmd.enable_b, cmd.enable_c, cmd.enable_d]
+        mask = sum(1 << i for i, on in enumerate(enabled) if on)
+        self.pdt_replies = {"mask": mask, "times": {}}
+        packet = Packet("pdt", self.src, BROADCAST, value=mask, duration_s=0.01)
+        start = self.clock.next_second_edge(self.env.now()) if cmd.sync else self.env.now()
+        self.env.schedule(start, lambda: self._pdt_start(packet, cmd.timeout / 1000.0))
+
+    def _pdt_start(self, packet: Packet, timeout_s: float) -> None:
+        self.ping_sent_at = self.modem_time()
+        self._transmit_now(packet)
+        sent = self.ping_sent_at
+        self.env.schedule(self.env.now() + timeout_s, lambda: self._pdt_report(sent))
+
+    def _pdt_report(self, sent_modem_s: float) -> None:
+        times = self.pdt_replies.get("times", {})
+        values = {}
+        for channel, letter in enumerate("abcd", start=1):
+            arrival = times.get(channel)
+            values[f"travel_time_{letter}"] = None if arrival is None else round(arrival, 4)
+        self.emit("SNTTA", **values, time=_iso(sent_modem_s).time().replace(microsecond=int(_iso(sent_modem_s).microsecond // 10000 * 10000)))
+
+    # --- receiving -----------------------------------------------------------------------------------------------------
+
+    def acoustic_arrival(self, packet: Packet, reception: Reception, toa_error_s: float) -> None:
+        """A packet's first arrival reaches this modem now (true time)."""
+        now = self.env.now()
+        if now < self.transmitting_until or now < self.receiving_until:
+            self.counters["lost_half_duplex_or_collision"] += 1
+            return
+        self.receiving_until = now + packet.duration_s
+        toa = self.modem_time(now + toa_error_s)
+        if packet.kind == "pdt_reply":
+            self._pdt_reply(packet, toa)
+            return
+        if packet.kind == "pdt":
+            self._answer_pdt(packet)
+            return
+        if self.nvram.get("RXP", 1):
+            self.emit("CARXP", type=1 if packet.psk else 0)
+        self.env.schedule(now + packet.duration_s, lambda: self._received(packet, reception, toa))
+
+    def _received(self, packet: Packet, reception: Reception, toa: float) -> None:
+        handler = getattr(self, "_rx_" + packet.kind)
+        bad = handler(packet, reception, toa)
+        self._report_cst(packet, reception, toa, bad)
+
+    def _rx_data(self, packet, reception, toa) -> int:
+        self.emit("CACYC", cmd=0, src=packet.src, dest=packet.dest, rate=packet.rate, ack=int(packet.ack), num_frames=len(packet.frames))
+        spec = self.spec.rates[packet.rate]
+        p_good = frame_success_probability(reception.snr_db, spec.snr50_db, self.spec.frame_success_width_db)
+        bad, good_frames = 0, []
+        for number, frame in enumerate(packet.frames, start=1):
+            corrupted = self.env.random().random() < self.frame_corruption_probability
+            if corrupted or self.env.random().random() > p_good:
+                bad += 1
+                self.emit("CAMSG", type="BAD_CRC", number=self._packet_type(packet))
+                continue
+            good_frames.append(number)
+            if packet.dest in (self.src, BROADCAST) and self.nvram.get("RXD", 1):
+                self.emit("CARXD", src=packet.src, dest=packet.dest, ack=int(packet.ack), frame=number, data=frame)
+        if packet.ack and packet.dest == self.src and good_frames:
+            reply = Packet("ack", self.src, packet.src, value=sum(1 << (n - 1) for n in good_frames), duration_s=self.spec.mini_packet_s)
+            self.env.schedule(self.env.now() + self.nvram["TAT"] / 1000.0, lambda: self._transmit_now(reply))
+        return bad
+
+    def _rx_poll(self, packet, reception, toa) -> int:
+        self.emit("CACYC", cmd=0, src=packet.src, dest=packet.dest, rate=packet.rate, ack=int(packet.ack), num_frames=packet.frames_requested)
+        if packet.src == self.src and not self._busy():
+            self._collect(packet.dest, packet.rate, packet.ack, packet.frames_requested)
+        return 0
+
+    def _rx_ack(self, packet, reception, toa) -> int:
+        if packet.dest == self.src:
+            for bit in range(8):
+                if packet.value >> bit & 1:
+                    self.emit("CAACK", src=packet.src, dest=packet.dest, frame=bit + 1, ack=1)
+        return 0
+
+    def _rx_ping(self, packet, reception, toa) -> int:
+        self.emit("CAMPA", src=packet.src, dest=packet.dest)
+        if packet.dest == self.src:
+            reply = Packet("ping_reply", self.src, packet.src, duration_s=self.spec.mini_packet_s)
+            # The reply leaves TAT after the end of the ping; the originator subtracts both (see _rx_ping_reply).
+            self.env.schedule(self.env.now() + self.nvram["TAT"] / 1000.0, lambda: self._transmit_now(reply))
+        return 0
+
+    def _rx_ping_reply(self, packet, reception, toa) -> int:
+        travel = None
+        if packet.dest == self.src and self.ping_sent_at is not None:
+            turnaround = self.nvram["TAT"] / 1000.0 + self.spec.mini_packet_s
+            travel = (toa - self.ping_sent_at - turnaround) / 2.0
+        self.emit("CAMPR", src=packet.src, dest=packet.dest, travel_time=travel)
+        return 0
+
+    def _rx_mini(self, packet, reception, toa) -> int:
+        self.emit("CAMUA", src=packet.src, dest=packet.dest, data=packet.value)
+        if packet.dest == self.src:
+            reply = Packet("mini_reply", self.src, packet.src, duration_s=self.spec.mini_packet_s)
+            self.env.schedule(self.env.now() + self.nvram["TAT"] / 1000.0, lambda: self._transmit_now(reply))
+        return 0
+
+    def _rx_mini_reply(self, packet, reception, toa) -> int:
+        if packet.dest == self.src:
+            self.emit("CAMUR", src=packet.src, dest=packet.dest)
+        return 0
+
+    def _answer_pdt(self, packet: Packet) -> None:
+        channel = self.node.transponder_channel
+        if channel is None or not packet.value >> (channel - 1) & 1:
+            return
+        reply = Packet("pdt_reply", self.src, packet.src, value=channel, duration_s=0.01)
+        self.env.schedule(self.env.now() + self.nvram["TAT"] / 1000.0, lambda: self._transmit_now(reply))
+
+    def _pdt_reply(self, packet: Packet, toa: float) -> None:
+        if self.ping_sent_at is None or "times" not in self.pdt_replies:
+            return
+        # The transponder's turn-around (TAT, ms) is subtracted, as the modem does (UG p.54).
+        self.pdt_replies["times"][packet.value] = (toa - self.ping_sent_at - self.nvram["TAT"] / 1000.0) / 2.0
+
+    def _report_cst(self, packet: Packet, reception: Reception, toa: float, bad_frames: int) -> None:
+        version = self.nvram.get("CST", 6)
+        snr = round(reception.snr_db, 1)
+        spl = int(round(self.env.source_level_db() - (-20.0 * math.log10(max(reception.amplitude, 1e-300)))))
+        toa_dt = _iso(toa)
+        values = dict(
+            mode=1 if bad_frames else 0, clock_mode=self.clock_mode(), mfd_peak=min(32767, int(100 * max(snr, 0))), mfd_power=int(snr),
+            mfd_ratio=min(32767, int(10 ** (max(min(snr, 40.0), 0.0) / 20.0) * 10)), spl=spl, shf_agn=250, shf_ainpshift=0,
+            shf_ainshift=0, shf_mfdshift=0, shf_p2bshift=0, rate=packet.rate, src=packet.src, dest=packet.dest, psk_error=3 if bad_frames else 0,
+            packet_type=self._packet_type(packet), num_frames=max(len(packet.frames), 1 if packet.kind != "data" else 0),
+            num_bad_frames=bad_frames, snr_rss=int(snr), snr_in=snr, snr_out=round(snr + 3.0, 1), snr_symbols=round(snr + 2.0, 1),
+            mse=round(-snr, 1), dqf=255, doppler=0.0, noise_stddev=int(self.env.noise_db()), carrier=25000, bandwidth=5000,
+        )
+        if version == 0:
+            values["toa"] = toa_dt.time().replace(microsecond=toa_dt.microsecond // 100 * 100)
+        else:
+            values["toa"] = toa_dt
+        if version >= 8:
+            values |= dict(sequence_number=self.counters["CACST"] % 32768, data_rate=packet.rate, num_data_frames=len(packet.frames),
+                           num_bad_data_frames=bad_frames)
+        self.emit("CACST", version, **values)
+        if self.nvram.get("TOA", 0):
+            self.emit("CATOA", toa=values["toa"] if version == 0 else toa_dt.time().replace(microsecond=toa_dt.microsecond // 100 * 100),
+                      clock_mode=self.clock.mode_enum())
+        if packet.kind in ("data", "poll"):
+            self._cycle_done()
+
+    # --- replay ----------------------------------------------------------------------------------------------------------
+
+    def replay_reception(self, packet: Packet, owtt_s: float, snr_db: float = 20.0) -> None:
+        """Report a recorded reception now: the packet left at `packet.tx_time` and arrived `owtt_s` later."""
+        amplitude = 10 ** (-(self.env.source_level_db() - snr_db - self.env.noise_db()) / 20.0)
+        reception = Reception(owtt_s, snr_db, snr_db, amplitude, 0, 0.0, 0.0, 1)
+        toa = self.modem_time(packet.tx_time + owtt_s)
+        if self.nvram.get("RXP", 1):
+            self.emit("CARXP", type=1 if packet.psk else 0)
+        self.receiving_until = self.env.now() + packet.duration_s
+        self._received(replace(packet), reception, toa)
+
+
+__all__ = ["MicroModem", "Packet", "BROADCAST"]

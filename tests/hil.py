@@ -1,0 +1,69 @@
+"""Hardware-in-the-loop helpers: run hwsim in a thread and talk to its ptys through pyserial."""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from pathlib import Path
+
+import serial
+
+from codec.nmea import Checksum, parse_typed
+from hwsim.scenario import load_scenario
+from hwsim.sim import Simulator
+
+SCENARIOS = Path(__file__).parent / "scenarios"
+
+
+@contextlib.contextmanager
+def running(scenario: str | Path, speed: float = 5.0, faults: dict | None = None, seed: int = 1, start: bool = True, **kwargs):
+    """A simulator in a background thread; with start=False the caller connects its clients first, then starts it."""
+    path = Path(scenario)
+    if not path.is_absolute() and not path.exists():
+        path = SCENARIOS / path
+    sim = Simulator(load_scenario(path, faults), speed=speed, seed=seed, **kwargs)
+    if start:
+        sim.start()
+    try:
+        yield sim
+    finally:
+        sim.stop()
+        sim.close()
+
+
+class Client:
+    """A host on a virtual modem's serial port (a real pyserial Serial on the pty)."""
+
+    def __init__(self, sim: Simulator, node: str):
+        self.sim, self.node = sim, node
+        self.port = serial.Serial(sim.port_map()[node]["link"], 19200, timeout=0.05)
+        self.lines: list[str] = []
+        self._partial = b""
+
+    def send(self, text: str) -> None:
+        self.port.write(text.encode() + b"\r\n")
+
+    def poll(self) -> None:
+        data = self.port.read(4096)
+        while self.port.in_waiting:
+            data += self.port.read(self.port.in_waiting)
+        if data:
+            chunks = (self._partial + data).split(b"\r\n")
+            self._partial = chunks.pop()
+            self.lines.extend(c.decode("latin-1") for c in chunks if c)
+
+    def wait_for(self, prefix: str, timeout_s: float = 10.0, count: int = 1) -> list[str]:
+        """Read until `count` lines starting with `prefix` arrived (returns them); fails after `timeout_s` wall seconds."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            self.poll()
+            found = [line for line in self.lines if line.startswith(prefix)]
+            if len(found) >= count:
+                return found
+        raise AssertionError(f"{self.node}: no {count} x {prefix} within {timeout_s} s; got {self.lines[-20:]}")
+
+    def typed(self, prefix: str) -> list:
+        return [parse_typed(line, Checksum.REQUIRE) for line in self.lines if line.startswith(prefix)]
+
+    def close(self) -> None:
+        self.port.close()
