@@ -2,6 +2,7 @@ from pathlib import Path
 
 import pytest
 
+
 from onboard.fielddata import default_data_dir
 
 
@@ -11,3 +12,10 @@ def data_dir() -> Path:
     if not (path / "modem_events.csv").is_file():
         pytest.fail(f"ICEX20 data not found at {path}; set VO_DATA_DIR")
     return path
+
+
+# Property tests draw the same examples on every run, so a CI failure reproduces on any machine.
+from hypothesis import settings  # noqa: E402
+
+settings.register_profile("seeded", derandomize=True, deadline=None)
+settings.load_profile("seeded")

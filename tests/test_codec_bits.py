@@ -159,7 +159,8 @@ def field_specs(draw, index):
         precision = draw(st.integers(-1, 4))
         low = draw(st.integers(-10**5, 10**5)) / 10 ** max(precision, 0)
         low = round(low, max(precision, 0)) if precision >= 0 else round(low, -1)
-        spec |= {"type": "double", "min": low, "max": low + draw(st.integers(1, 10**6)) * 10.0 ** -precision, "precision": precision}
+        high = low + draw(st.integers(1, 10**6)) * 10.0 ** -precision
+        spec |= {"type": "double", "min": low, "max": round(high, max(precision, 0)), "precision": precision}
     elif kind == "enum":
         count = draw(st.integers(1, 6))
         numbers = draw(st.lists(st.integers(-50, 50), min_size=count, max_size=count, unique=True))

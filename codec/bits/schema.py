@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,6 +29,10 @@ CODECS = ("dccl.default2", "dccl.default3", "dccl.default4", "dccl.time", "dccl.
 MESSAGE_KEYS = {"name", "id", "max_bytes", "codec_version", "codec_group", "omit_id", "sequence_field", "field", "description"}
 FIELD_KEYS = {"name", "type", "label", "min", "max", "precision", "resolution", "max_length", "max_repeat", "min_repeat",
               "in_head", "codec", "static_value", "num_days", "values", "packed_enum", "oneof", "omit", "units", "description"}
+
+
+class SchemaWarning(UserWarning):
+    """A schema is valid but has something DCCL would only log (e.g. a bound off the precision grid)."""
 
 
 @dataclass
@@ -173,6 +178,11 @@ def _resolution(raw: dict, source: str, where: str, integer: bool) -> float:
     precision = raw.get("precision", 0)
     if not isinstance(precision, int) or isinstance(precision, bool):
         raise SchemaError(f"`precision` must be an integer, got {precision!r}", source, f"{where}.precision")
+    for key in ("min", "max"):
+        value = raw.get(key)
+        if isinstance(value, (int, float)) and abs(value * 10.0**precision - round(value * 10.0**precision)) > 1e-6:
+            # DCCL only logs this; values near such a bound may quantise past it and be refused.
+            warnings.warn(f"{source}:{where}.{key}: {value} is not a multiple of 10^-{precision}", SchemaWarning, stacklevel=2)
     if integer and precision > 0:
         precision = 0  # an integer cannot carry decimals
     return 10.0 ** (-precision)
