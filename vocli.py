@@ -211,8 +211,8 @@ def _cmd_hwsim(args) -> int:
     sys.stdout.flush()
     sim.start(args.duration)
     try:
-        while sim._thread.is_alive():
-            sim._thread.join(timeout=0.2)
+        while sim.running():
+            sim.join(0.2)
     finally:
         sim.stop()
         simulated = sim.clock.now() - sim.clock.start

@@ -34,7 +34,7 @@ def main() -> None:
     cpu0, wall0 = time.process_time(), time.monotonic()
     sim.start(duration_s=args.minutes * 60.0)
     framer, lines = LineFramer(), []
-    while sim._thread.is_alive():
+    while sim.running():
         lines.extend(framer.feed(port.read(4096)))
     lines.extend(framer.feed(port.read(65536)))
     cpu, wall = time.process_time() - cpu0, time.monotonic() - wall0

@@ -162,7 +162,6 @@ class Stats:
     replay_skipped: int = 0
     bytes_to_hosts: int = 0
     errors: int = 0
-    started_wall: float = field(default_factory=time.monotonic)
     started_cpu: float = field(default_factory=time.process_time)
 
 
@@ -377,6 +376,13 @@ class Simulator:
         self._thread = threading.Thread(target=self.run, args=(duration_s,), name="hwsim", daemon=True)
         self._thread.start()
         return self
+
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def join(self, timeout_s: float | None = None) -> None:
+        if self._thread is not None:
+            self._thread.join(timeout_s)
 
     def stop(self) -> None:
         self._stop.set()

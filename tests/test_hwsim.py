@@ -241,3 +241,43 @@ def test_bad_scenarios_are_refused_with_file_and_key(tmp_path):
     bad.write_text(text.replace('role = "listener"', 'role = "submarine"'))
     with pytest.raises(ScenarioError, match=r"node\[bravo\]\.role"):
         load_scenario(bad)
+
+
+def test_mini_packet_and_transponder_interrogation():
+    with running("pair.toml", speed=4.0) as sim:
+        alpha, bravo = Client(sim, "alpha"), Client(sim, "bravo")
+        alpha.send("$CCMUC,1,2,F")
+        alpha.wait_for("$CAMUC,1,2,000f")
+        bravo.wait_for("$CAMUA,1,2,000f")
+        alpha.wait_for("$CAMUR,2,1")
+        alpha.send("$CCPDT,1,1,0,0,5000,0,1,0,0")  # interrogate channel B: bravo is transponder B
+        alpha.wait_for("$SNPDT")
+        alpha.wait_for("$SNTTA", timeout_s=10)
+        tta = alpha.typed("$SNTTA")[0]
+        forward = _expected_first_arrival(sim, "alpha", "bravo")
+        back = _expected_first_arrival(sim, "bravo", "alpha")
+        assert tta.travel_time_a is None and tta.travel_time_c is None
+        assert tta.travel_time_b == pytest.approx((forward + back) / 2, abs=3e-4)
+
+
+def test_a_poll_makes_the_remote_modem_collect_from_its_host():
+    with running("pair.toml", speed=4.0) as sim:
+        alpha, bravo = Client(sim, "alpha"), Client(sim, "bravo")
+        alpha.send("$CCCYC,0,2,1,0,0,1")  # ADR1 = bravo: ask bravo to send us one rate-0 frame
+        request = bravo.wait_for("$CADRQ", timeout_s=15)[0]
+        assert request.split(",")[2:6] == ["2", "1", "0", "32"]
+        bravo.send("$CCTXD,2,1,0,c0ffee")
+        alpha.wait_for("$CARXD,2,1,0,1,c0ffee", timeout_s=15)
+
+
+def test_a_ctd_cast_can_be_the_truth_ocean(tmp_path):
+    from hwsim.sim import truth_medium
+
+    modem = ROOT / "firmware_configs" / "modems" / "micromodem2.toml"
+    text = (SCENARIOS / "pair.toml").read_text().replace('"../../firmware_configs/modems/micromodem2.toml"', f'"{modem}"')
+    text = text.replace('vo_file = "eeof_itp_2013.nc"\nweights = [-6.112, 15.368, -1.441, 2.219, 0.138, -0.322, -1.994]', "ctd_cast = 3")
+    path = tmp_path / "cast.toml"
+    path.write_text(text)
+    medium = truth_medium(load_scenario(path), ROOT.parent / "shared" / "data" / "icex20")
+    assert medium.bottom_depth_m == 2680.0
+    assert 1430.0 < float(medium.sound_speed(30.0)) < 1450.0

@@ -18,7 +18,7 @@ import json
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -258,5 +258,5 @@ def load_events(data_dir: Path) -> list[ModemEvent]:
 
 __all__ = [
     "ReplayResult", "icex20_media", "plan_runs", "run_replay", "summarize", "recorded_insitu_stats",
-    "format_tables", "format_anomaly", "write_csv", "stats_json", "load_events", "abs_error_stats", "asdict",
+    "format_tables", "format_anomaly", "write_csv", "stats_json", "load_events", "abs_error_stats",
 ]

@@ -188,7 +188,7 @@ def _locate(table, rows, x):
     dz = dx * (s_a + s) / (p * (c_pt + c_a)) if s_a + s > 0.0 else 0.0
     if dz > dz_layer:
         dz = dz_layer
-    x_chk, tau, arc = _segment(p, c_a, c_pt, dz, s_a, s) if dz > 0.0 else (0.0, 0.0, 0.0)
+    _, tau, arc = _segment(p, c_a, c_pt, dz, s_a, s) if dz > 0.0 else (0.0, 0.0, 0.0)
     dxdp = _segment_dxdp(p, dx, s_a, max(s, 1e-12)) if dz > 0.0 else 0.0
     return z_a + dz, table[lo, COL_T] + tau, table[lo, COL_ARC] + arc, table[lo, COL_DXDP] + dxdp, s, c_pt, g
 

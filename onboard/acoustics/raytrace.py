@@ -173,22 +173,6 @@ class Arrivals:
         """Surface plus bottom bounces (the bounce count of the group velocity criteria)."""
         return self.surface_bounces + self.bottom_bounces
 
-    def at(self, range_index: int, depth_index: int) -> "Arrivals":
-        """The arrivals of one receiver."""
-        return self._subset((self.range_index == range_index) & (self.depth_index == depth_index))
-
-    def _subset(self, mask: np.ndarray) -> "Arrivals":
-        return Arrivals(
-            self.ranges_m, self.depths_m,
-            *(getattr(self, name)[mask] for name in _ARRIVAL_COLUMNS),
-        )
-
-
-_ARRIVAL_COLUMNS = (
-    "range_index", "depth_index", "delay_s", "amplitude", "launch_angle_deg", "arrival_angle_deg",
-    "surface_bounces", "bottom_bounces", "upper_turning_points", "lower_turning_points",
-)
-
 
 def _checked_grid(values, what: str, low: float, high: float, strict_low: bool) -> np.ndarray:
     array = np.atleast_1d(np.asarray(values, dtype=np.float64))
