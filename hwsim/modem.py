@@ -375,7 +375,8 @@ class MicroModem:
         for channel, letter in enumerate("abcd", start=1):
             arrival = times.get(channel)
             values[f"travel_time_{letter}"] = None if arrival is None else round(arrival, 4)
-        self.emit("SNTTA", **values, time=_iso(sent_modem_s).time().replace(microsecond=int(_iso(sent_modem_s).microsecond // 10000 * 10000)))
+        sent = _iso(sent_modem_s).time()
+        self.emit("SNTTA", **values, time=sent.replace(microsecond=sent.microsecond // 10000 * 10000))  # hhmmss.ss
 
     # --- receiving -----------------------------------------------------------------------------------------------------
 
@@ -476,6 +477,8 @@ class MicroModem:
         self.pdt_replies["times"][packet.value] = (toa - self.ping_sent_at - self.nvram["TAT"] / 1000.0) / 2.0
 
     def _report_cst(self, packet: Packet, reception: Reception, toa: float, bad_frames: int) -> None:
+        """$CACST: TOA, clock mode, SNR, SPL and frame counts are modelled; the matched-filter, shift, MSE and DQF
+        fields are plausible values derived from the SNR (the channel does not model the demodulator)."""
         version = self.nvram.get("CST", 6)
         snr = round(reception.snr_db, 1)
         spl = int(round(self.env.source_level_db() - (-20.0 * math.log10(max(reception.amplitude, 1e-300)))))
