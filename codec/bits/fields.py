@@ -53,6 +53,14 @@ class FieldCodec:
         raise NotImplementedError
 
 
+def _read_code(reader: BitReader, bits: int, optional: bool) -> int | None:
+    """The value code of a field; optional encodings reserve code 0 for "not set"."""
+    code = reader.read(bits)
+    if not optional:
+        return code
+    return None if code == 0 else code - 1
+
+
 def _f32(x: float) -> float:
     return struct.unpack("<f", struct.pack("<f", x))[0]
 
@@ -131,11 +139,9 @@ class NumericCodec(FieldCodec):
         return self.quantize(v + self.qmin)
 
     def decode(self, reader, optional, ctx):
-        code = reader.read(self.max_bits(optional))
-        if optional:
-            if code == 0:
-                return None
-            code -= 1
+        code = _read_code(reader, self.max_bits(optional), optional)
+        if code is None:
+            return None
         if code > self.max_code and ctx.policy is not Policy.DCCL:
             raise DecodeError(f"{ctx.message}.{self.name}: decoded value {self.value_of(code)!r} is outside {self._bound()}")
         return self.value_of(code)
@@ -222,11 +228,9 @@ class EnumCodec(FieldCodec):
         writer.write(code + (1 if optional else 0), self.max_bits(optional))
 
     def decode(self, reader, optional, ctx):
-        code = reader.read(self.max_bits(optional))
-        if optional:
-            if code == 0:
-                return None
-            code -= 1
+        code = _read_code(reader, self.max_bits(optional), optional)
+        if code is None:
+            return None
         if self.packed:
             if code < len(self.names):
                 return self.names[code]
