@@ -18,6 +18,10 @@ class SimClock:
         self.speed = float(speed)
         self._wall0 = time.monotonic()
 
+    def restart(self) -> None:
+        """Simulation time starts (again) at `start` now: a simulator counts from when it runs, not from set-up."""
+        self._wall0 = time.monotonic()
+
     def now(self) -> float:
         return self.start + self.speed * (time.monotonic() - self._wall0)
 

@@ -344,6 +344,7 @@ class Simulator:
 
     def run(self, duration_s: float | None = None) -> None:
         """Run until `stop()` (or until `duration_s` of simulation time)."""
+        self.clock.restart()
         self._boot()
         end = self.clock.start + duration_s if duration_s is not None else None
         while not self._stop.is_set():
