@@ -64,7 +64,7 @@ def _cmd_gvel(args) -> int:
 
     eof_set = read_vo_file(args.vo)
     medium = Medium.from_profile(eof_set.profile(_weights(args.weights)), args.bottom, args.interpolation)
-    config = GroupVelocityConfig(trace=TraceConfig(num_rays=args.rays))
+    config = GroupVelocityConfig(trace=TraceConfig.bellhop_compatible(num_rays=args.rays))
     estimates = estimate_group_velocity(medium, args.source_depth, args.receiver_depth, args.seed_range, args.owtt, config)
     print(f"EOF set 0x{eof_set.set_id:08x}, OWTT {args.owtt:.6f} s, seed range {args.seed_range:.2f} m")
     for name, e in estimates.items():

@@ -152,3 +152,17 @@ def test_bad_geometry_and_settings_raise_clear_errors():
         trace_arrivals(medium, 100.0, [100.0], [10.0], TraceConfig(num_rays=1))
     with pytest.raises(Exception, match="bottom depth must be positive"):
         Medium.from_profile(SoundSpeedProfile(np.array([0.0, 10.0]), np.array([1500.0, 1500.0])), -1.0)
+
+
+def test_bellhop_compatible_arrivals_split_an_eigenray_but_keep_its_time():
+    medium = Medium(np.array([0.0, 1000.0]), np.array([1500.0, 1500.0]))
+    whole = trace_arrivals(medium, 100.0, [2000.0], [300.0], TraceConfig(absorption=False))
+    split = trace_arrivals(medium, 100.0, [2000.0], [300.0], TraceConfig.bellhop_compatible(absorption=False))
+    direct_whole = (whole.surface_bounces == 0) & (whole.bottom_bounces == 0)
+    direct_split = (split.surface_bounces == 0) & (split.bottom_bounces == 0)
+    assert direct_whole.sum() == 1 and direct_split.sum() > 1  # beams merge only within 0.05 rad of phase
+    expected = math.hypot(2000.0, 200.0) / 1500.0
+    power = split.amplitude[direct_split] ** 2
+    assert np.sum(split.delay_s[direct_split] * power) / power.sum() == pytest.approx(expected, abs=MICROSECOND)
+    with pytest.raises(RayTraceConfigError, match="beam_delay_order"):
+        trace_arrivals(medium, 100.0, [100.0], [10.0], TraceConfig(beam_delay_order=3))

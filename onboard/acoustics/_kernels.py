@@ -269,14 +269,18 @@ def bottom_reflection_magnitude(p, c_water, c_bottom, attenuation_db_per_wavelen
 @njit(cache=True, nogil=True)
 def trace_arrivals(z, c, source_index, angles_rad, d_angle_rad, ranges, rx_depths, sigma_min,
                    absorption_db_per_m, bottom_c, bottom_atten, bottom_density_ratio, window_sigmas,
-                   arrivals, capacity):
+                   delay_order, merge_tolerance_s, arrivals, capacity):
     """Gaussian-beam arrivals at every (range, depth) receiver.
 
     Each ray is a geometric Gaussian beam of vertical half-width sigma = |dz/dtheta0| d_angle (at least
     `sigma_min`); its amplitude is the geometric spreading amplitude 1 / sqrt(r |dz/dtheta0|) (unit source
     at 1 m), times the Gaussian, times bottom-reflection and volume-absorption losses. Contributions of
-    consecutive rays with the same path topology at the same receiver are summed into one arrival (one
-    eigenray); its delay and angles are amplitude-weighted means. Arrival columns:
+    consecutive rays with the same path topology at the same receiver, whose delays agree within
+    `merge_tolerance_s` with the arrival so far, are summed coherently into one arrival (an eigenray); its delay
+    and angles are amplitude-weighted means. A beam's delay at a receiver off its ray is the ray's travel time
+    carried along the wavefront: `delay_order` 0 takes the ray's own time at the receiver range, 1 adds the
+    first-order term (the time at the foot of the perpendicular, as BELLHOP does), 2 also the wavefront
+    curvature. Arrival columns:
     range index, depth index, delay s, amplitude, launch angle rad, arrival angle rad (positive = down),
     surface bounces, bottom bounces, upper turning points, lower turning points.
     Returns the number of arrivals written, or -1 if `capacity` was too small.
@@ -325,8 +329,13 @@ def trace_arrivals(z, c, source_index, angles_rad, d_angle_rad, ranges, rx_depth
                 if abs(offset) > window_sigmas * sigma:
                     continue
                 a = base_amp * math.exp(-0.5 * (offset / sigma) ** 2)
-                tau = out[j, OUT_TAU] + offset * dtau_dz + 0.5 * offset * offset * d2tau_dz2
+                tau = out[j, OUT_TAU]
+                if delay_order >= 1:
+                    tau += offset * dtau_dz
+                if delay_order >= 2:
+                    tau += 0.5 * offset * offset * d2tau_dz2
                 same = (last_ray[j, m] == i - 1
+                        and abs(tau - sums[j, m, 1] / sums[j, m, 0]) <= merge_tolerance_s
                         and key[j, m, 0] == out[j, OUT_NSURF] and key[j, m, 1] == out[j, OUT_NBOT]
                         and key[j, m, 2] == out[j, OUT_NUTP] and key[j, m, 3] == out[j, OUT_NLTP]
                         and key[j, m, 4] == branch)

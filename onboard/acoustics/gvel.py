@@ -38,7 +38,9 @@ class GroupVelocityConfig:
     grid_width_m: float = 10.0
     grid_height_m: float = 20.0
     max_bounces: int = 4
-    trace: TraceConfig = field(default_factory=TraceConfig)
+    # The power-weighted class means of the thesis came from BELLHOP arrivals, so form arrivals the same way
+    # (bench/validate_bellhop.py measures the agreement).
+    trace: TraceConfig = field(default_factory=TraceConfig.bellhop_compatible)
 
     def validate(self) -> None:
         if self.grid_ranges < 1 or self.grid_depths < 1:

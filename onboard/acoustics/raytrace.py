@@ -80,6 +80,16 @@ class TraceConfig:
     absorption: bool = True  # Thorp volume absorption at frequency_hz
     beam_window_sigmas: float = 4.0
     min_beam_width_m: float | None = None  # None: pi * wavelength at the source
+    beam_delay_order: int = 2  # 0: ray time; 1: + wavefront slope (as BELLHOP); 2: + wavefront curvature
+    # Beams of one eigenray merge coherently while omega * |delay difference| stays below this; infinite = whole
+    # eigenrays (the default); BELLHOP's arrivals use 0.05 rad (its PhaseTol).
+    merge_phase_tolerance_rad: float = float("inf")
+
+    @classmethod
+    def bellhop_compatible(cls, **overrides) -> "TraceConfig":
+        """Arrivals formed as BELLHOP's geometric Gaussian beams form them ('AB' run): first-order beam delays and
+        merging within its phase tolerance. The published group velocities were computed this way."""
+        return cls(**({"beam_delay_order": 1, "merge_phase_tolerance_rad": 0.05} | overrides))
     arrival_capacity_per_receiver: int = 64
 
     def validate(self) -> None:
@@ -95,6 +105,10 @@ class TraceConfig:
             raise RayTraceConfigError(f"beam_window_sigmas must be positive, got {self.beam_window_sigmas}")
         if self.min_beam_width_m is not None and not self.min_beam_width_m > 0:
             raise RayTraceConfigError(f"min_beam_width_m must be positive, got {self.min_beam_width_m}")
+        if self.beam_delay_order not in (0, 1, 2):
+            raise RayTraceConfigError(f"beam_delay_order must be 0, 1 or 2, got {self.beam_delay_order}")
+        if not self.merge_phase_tolerance_rad >= 0:
+            raise RayTraceConfigError(f"merge_phase_tolerance_rad must not be negative, got {self.merge_phase_tolerance_rad}")
         if not self.bottom_sound_speed_mps > 0 or not self.bottom_density_ratio > 0:
             raise RayTraceConfigError("bottom sound speed and density ratio must be positive")
 
@@ -207,7 +221,8 @@ def trace_arrivals(
         count = K.trace_arrivals(
             z, c, source_index, angles, d_angle, ranges, depths, float(sigma_min), absorption,
             config.bottom_sound_speed_mps, config.bottom_attenuation_db_per_wavelength,
-            config.bottom_density_ratio, config.beam_window_sigmas, table, capacity,
+            config.bottom_density_ratio, config.beam_window_sigmas, config.beam_delay_order,
+            config.merge_phase_tolerance_rad / (2.0 * math.pi * config.frequency_hz), table, capacity,
         )
         if count >= 0:
             break
