@@ -20,6 +20,11 @@ def _data_dir(args) -> Path:
 def _cmd_replay(args) -> int:
     from topside import replay
 
+    for given, allowed, what in ((args.seeds, replay.SEEDS, "seeds"), (args.profiles, replay.PROFILES, "profiles")):
+        unknown = set(given) - set(allowed)
+        if unknown:
+            print(f"vo replay: error: unknown {what} {sorted(unknown)}; choose from {', '.join(allowed)}", file=sys.stderr)
+            return 2
     data = _data_dir(args)
     events = replay.load_events(data)
     if args.limit:

@@ -76,3 +76,9 @@ def test_onboard_commands_do_not_import_topside_or_plotting(tmp_path, data_dir):
         "assert not bad, bad\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+
+
+def test_cli_refuses_unknown_seeds_and_profiles(data_dir):
+    completed = subprocess.run([sys.executable, "-m", "vocli", "replay", "--profiles", "weighted,levitus", "--limit", "1"],
+                               capture_output=True, text=True)
+    assert completed.returncode == 2 and "unknown profiles ['levitus']" in completed.stderr
