@@ -211,6 +211,8 @@ class Simulator:
 
     def transmit(self, origin: str, packet: Packet) -> None:
         self.stats.transmissions += 1
+        if self.channel is None:  # replay: the recorded receptions are the only acoustics
+            return
         source = self.nodes[origin].spec
         t = packet.tx_time - self.scenario.start_epoch_s
         tx_xy = source.position(t)
