@@ -67,7 +67,3 @@ class LineFramer:
         errors = list(self.errors)
         self.errors.clear()
         return errors
-
-    @property
-    def pending_bytes(self) -> int:
-        return len(self._buffer)
