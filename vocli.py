@@ -149,7 +149,7 @@ def _cmd_codec(args) -> int:
 
 
 def _cmd_nmea_check(args) -> int:
-    from codec.nmea import Checksum, LineFramer, NmeaError, parse_typed
+    from codec.nmea import Checksum, LineFramer, NmeaError, Sentence, parse_typed
 
     framer = LineFramer()
     counts = {"parsed": 0, "unknown": 0, "error": 0}
@@ -163,7 +163,7 @@ def _cmd_nmea_check(args) -> int:
             counts["error"] += 1
             print(f"{number}: error: {type(exc).__name__}: {exc.reason}: {line}")
             continue
-        known = not hasattr(typed, "talker")
+        known = not isinstance(typed, Sentence)  # parse_typed returns the generic Sentence for unknown ones
         counts["parsed" if known else "unknown"] += 1
         print(f"{number}: {'parsed' if known else 'unknown sentence'}: {typed}")
     for error in framer.pop_errors():
@@ -201,10 +201,7 @@ def _cmd_hwsim(args) -> int:
     except (ScenarioError, OSError) as exc:
         print(f"vo hwsim: error: {exc}", file=sys.stderr)
         return 2
-    stop = {"signal": None}
-
-    def on_signal(number, _frame):
-        stop["signal"] = number
+    def on_signal(_number, _frame):
         sim.stop()
 
     signal.signal(signal.SIGINT, on_signal)

@@ -186,6 +186,9 @@ class Simulator:
         self.nodes: dict[str, Node] = {}
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        # While an event runs, time stands at its scheduled instant (see _run_due).
+        self._frozen, self._now = False, 0.0
+        self.map_path: Path | None = None
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
         self.selector.register(self._wake_r, selectors.EVENT_READ, None)
@@ -202,9 +205,6 @@ class Simulator:
 
     def now(self) -> float:
         return self._now if self._frozen else self.clock.now()
-
-    _frozen = False
-    _now = 0.0
 
     def schedule(self, at_s: float, callback) -> None:
         heapq.heappush(self.heap, (at_s, next(self._sequence), callback))
@@ -315,7 +315,7 @@ class Simulator:
             self.selector.unregister(node.port.master)
             node.port.reopen()
             self.selector.register(node.port.master, selectors.EVENT_READ, node.spec.name)
-        self.write_port_map(getattr(self, "map_path", None))
+        self.write_port_map(self.map_path)
 
     def _set_stalled(self, nodes, stalled: bool) -> None:
         for node in nodes:
@@ -375,7 +375,7 @@ class Simulator:
                 node.port.flush()
 
     def start(self, duration_s: float | None = None) -> "Simulator":
-        self.write_port_map(getattr(self, "map_path", None))
+        self.write_port_map(self.map_path)
         self._thread = threading.Thread(target=self.run, args=(duration_s,), name="hwsim", daemon=True)
         self._thread.start()
         return self
@@ -405,9 +405,8 @@ class Simulator:
                 os.close(fd)
             except OSError:
                 pass
-        map_path = getattr(self, "map_path", None)
-        if map_path is not None and Path(map_path).exists():
-            Path(map_path).unlink()
+        if self.map_path is not None and self.map_path.exists():
+            self.map_path.unlink()
 
     def cpu_seconds_per_sim_hour(self) -> float:
         cpu = time.process_time() - self.stats.started_cpu
