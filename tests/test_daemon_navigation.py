@@ -203,3 +203,78 @@ def test_config_is_validated():
         NavigatorConfig(gate_chi2=0.0)
     with pytest.raises(NavigationError, match="min_fix_beacons"):
         NavigatorConfig(min_fix_beacons=2)
+
+
+def _turn_errors(velocity_sigma_mps: float | None, heading_bias_deg: float = 0.5, seed: int = 5) -> np.ndarray:
+    """Position errors through the box's turn (t = 900-1300 s), ranging one buoy every 6 s with 3 m noise, with or
+    without a biased 1 Hz velocity sensor; every range arrives 4 s after its time (the data packet comes later)."""
+    rng = np.random.default_rng(seed)
+    nav = Navigator()
+    rotation = math.radians(heading_bias_deg)
+    c, s = math.cos(rotation), math.sin(rotation)
+    pending, t_velocity, errors = [], 0.0, []
+    for t, name, xy in schedule(1500.0):
+        truth, _ = box_track(t)
+        pending.append((t, name, xy, float(np.linalg.norm(truth - xy) + rng.normal(0, SIGMA_M))))
+        while velocity_sigma_mps is not None and t_velocity + 1.0 <= t:
+            t_velocity += 1.0
+            _, (vx, vy) = box_track(t_velocity)
+            nav.update_velocity(t_velocity, c * vx - s * vy + rng.normal(0, 0.02), s * vx + c * vy + rng.normal(0, 0.02),
+                                velocity_sigma_mps)
+        while pending and pending[0][0] <= t - 4.0:
+            t_range, key, beacon, range_m = pending.pop(0)
+            nav.update_range(t_range, beacon, range_m, SIGMA_M, beacon_id=key)
+            if nav.initialised and 900.0 <= t_range <= 1300.0:
+                e = nav.estimate(t_range)
+                errors.append(math.hypot(e.x_m - box_track(t_range)[0][0], e.y_m - box_track(t_range)[0][1]))
+    return np.array(errors)
+
+
+def test_dead_reckoning_takes_the_turn_out_of_the_prediction():
+    ranges_only = _turn_errors(None)
+    with_velocity = _turn_errors(0.05)
+    assert len(with_velocity) > 40
+    assert np.percentile(with_velocity, 95) < 0.6 * np.percentile(ranges_only, 95)
+    assert np.percentile(with_velocity, 95) < 4.0
+
+
+def test_velocity_samples_are_averaged_before_they_are_fused():
+    nav = Navigator(NavigatorConfig(accel_psd_m2ps3=1e-6, velocity_interval_s=10.0, velocity_hold_s=0.001))
+    nav.initialize(0.0, 0.0, 0.0, 5.0)
+    for t in range(1, 31):
+        assert nav.update_velocity(float(t), 1.5, 0.0, 0.05)
+    # Samples 1-10, 11-20 and 21-30 are three averages: the last is still being gathered (21 + 10 s not reached).
+    assert nav.counters.velocities == 2
+    # Each average counts with the sensor's 5 cm/s (two of them: 3.5 cm/s); 29 samples fused one by one would claim 1 cm/s.
+    assert nav.t_s == pytest.approx(15.5) and math.sqrt(nav.P[2, 2]) == pytest.approx(0.05 / math.sqrt(2), rel=0.02)
+    nav.update_range(30.0, (1000.0, 0.0), 955.0, 3.0)
+    assert nav.counters.velocities == 3  # the range closes the open average first: it precedes the range in time
+    assert nav.estimate().vx_mps == pytest.approx(1.5, abs=0.05)
+
+
+@pytest.mark.parametrize("bad", [(5.0, math.nan, 0.0, 0.05), (5.0, 1.0, 0.0, 0.0), (5.0, 1.0, 0.0, -1.0),
+                                 (5.0, True, 0.0, 0.05), (math.inf, 1.0, 0.0, 0.05)])
+def test_a_bad_velocity_is_refused_and_counted(bad):
+    nav = Navigator()
+    nav.initialize(0.0, 0.0, 0.0, 5.0)
+    assert not nav.update_velocity(*bad)
+    assert nav.counters.velocities_refused == 1 and nav.last_velocity is None
+
+
+def test_a_velocity_older_than_the_previous_or_the_filter_is_refused():
+    nav = Navigator()
+    nav.initialize(100.0, 0.0, 0.0, 5.0)
+    assert not nav.update_velocity(99.0, 1.0, 0.0, 0.05)  # before the filter time
+    assert nav.update_velocity(101.0, 1.0, 0.0, 0.05)
+    assert not nav.update_velocity(100.5, 1.0, 0.0, 0.05)  # out of order
+    assert nav.counters.velocities_refused == 2
+
+
+def test_the_first_fix_takes_its_velocity_from_dead_reckoning():
+    nav = Navigator()
+    nav.update_velocity(10.0, 1.2, -0.4, 0.05)
+    for name, xy in BEACONS[:3]:
+        nav.update_range(10.0, xy, float(np.linalg.norm(np.array([100.0, 50.0]) - xy)), SIGMA_M, beacon_id=name)
+    e = nav.estimate()
+    assert nav.initialised and (e.vx_mps, e.vy_mps) == (1.2, -0.4)
+    assert math.sqrt(e.covariance[2, 2]) == pytest.approx(0.05)

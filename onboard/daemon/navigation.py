@@ -27,6 +27,14 @@ initialises the filter, and resets it when `reset_after_gated` of the last `rese
 with the filter (chi-square, 2 dof, p = 0.001): the filter has diverged (a sharp turn, a bad start). If the fix
 agrees, the gated ranges were the outliers and the filter is kept.
 
+Velocity (dead reckoning): `update_velocity` takes the vehicle's own horizontal velocity (a DVL-aided INS, or
+heading and speed through the water), x east and y north in m/s with a 1-sigma per axis, as a linear measurement
+``H = [0 0 1 0; 0 0 0 1]``. A constant-velocity model lags a survey's turns by tens of metres between ranges, and a
+seed q̂ that far off makes the nearest-bounce criterion pick a neighbouring bounce class; a velocity measurement
+takes the turn out of the prediction. Velocities arrive every second or so, ranges seconds after their time of
+arrival (the beacon's data packet comes after its timed cycle-init), so velocities are held for `velocity_hold_s`
+and applied in time order just before the range they precede: the filter never has to run backwards.
+
 The horizontal 1-sigma uncertainty is ``sqrt(σx² + σy²)`` (DRMS), VehicleStatus.position_uncertainty.
 """
 
@@ -70,9 +78,12 @@ class NavigatorConfig:
     max_lag_s: float = 2.0  # a range up to this much older than the filter time is applied at the filter time
     fix_p_value: float = 1e-3  # residual test of a least-squares fix
     history: int = 64  # ranges kept for least squares (bounded)
+    velocity_interval_s: float = 10.0  # velocity samples are averaged over this long, then fused once
+    velocity_hold_s: float = 15.0  # velocities wait this long for a late range before they are applied
 
     def __post_init__(self) -> None:
-        for name in ("accel_psd_m2ps3", "gate_chi2", "fresh_window_s", "speed_sigma_mps", "max_fix_sigma_m", "max_lag_s"):
+        for name in ("accel_psd_m2ps3", "gate_chi2", "fresh_window_s", "speed_sigma_mps", "max_fix_sigma_m", "max_lag_s",
+                     "velocity_interval_s", "velocity_hold_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise NavigationError(f"NavigatorConfig.{name} must be finite and > 0, got {value!r}")
@@ -108,6 +119,9 @@ class NavCounters:
     stale: int = 0  # ranges older than the filter time by more than max_lag_s
     invalid: int = 0  # non-finite range or sigma, or sigma <= 0
     waiting: int = 0  # ranges kept before the first fix
+    velocities: int = 0  # velocity averages fused
+    velocities_refused: int = 0  # non-finite, out of time order, or older than the filter time
+    velocities_superseded: int = 0  # averages held, then overtaken by a fix or a range at a later time
     fixes: int = 0  # least-squares fixes used (initialisations and resets)
     resets: int = 0  # of which resets of a diverged filter
 
@@ -156,6 +170,9 @@ class Navigator:
         self.last_update: RangeUpdate | None = None
         self._recent_gated: deque[bool] = deque(maxlen=self.config.reset_window)  # outcome of the last ranges
         self._ranges: deque[_Range] = deque(maxlen=self.config.history)
+        self._block: list[tuple[float, float, float, float]] = []  # (t_s, vx, vy, sigma) samples being averaged
+        self._velocities: deque[tuple[float, float, float, float]] = deque()  # averages held, not yet fused
+        self.last_velocity: tuple[float, float, float, float] | None = None  # the newest accepted, for a first fix
 
     # -- state
 
@@ -228,6 +245,7 @@ class Navigator:
             if self._try_fix(t_s, reset=False):
                 return self._outcome(t_s, key, range_m, sigma_m, None, None, "fix", True)
             return self._outcome(t_s, key, range_m, sigma_m, None, None, "waiting", False)
+        self._apply_velocities_until(t_s, close_open_average=True)
         self.predict(t_s)
         dx, dy = self.x[0] - bx, self.x[1] - by
         predicted = math.hypot(dx, dy)
@@ -250,6 +268,57 @@ class Navigator:
         self.P = A @ self.P @ A.T + np.outer(K, K) * sigma_m**2
         self._recent_gated.append(False)
         return self._outcome(t_s, key, range_m, sigma_m, predicted, nis, "accepted", True)
+
+    def update_velocity(self, t_s: float, vx_mps: float, vy_mps: float, sigma_mps: float) -> bool:
+        """Take one velocity measurement (m/s east and north, 1-sigma `sigma_mps` per axis) made at `t_s`.
+
+        Measurements are averaged over `velocity_interval_s` and each average is fused with the sensor's sigma: that
+        sigma is the error that does not average out (heading, scale), so fusing every 1 Hz sample as independent
+        would make the filter trust the velocity to a millimetre per second and stop listening to the ranges.
+        Averages are held and fused in time order (module docstring). Returns False if the measurement was
+        refused: not finite, sigma <= 0, older than the previous one, or older than the filter time."""
+        values = (t_s, vx_mps, vy_mps, sigma_mps)
+        if (not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values)
+                or not sigma_mps > 0 or (self.last_velocity is not None and t_s < self.last_velocity[0])
+                or (self.initialised and t_s < self.t_s)):
+            self.counters.velocities_refused += 1
+            return False
+        sample = tuple(float(v) for v in values)
+        self.last_velocity = sample
+        if not self.initialised:
+            return True  # nothing to fuse into yet; the newest one seeds the velocity of the first fix
+        if self._block and t_s - self._block[0][0] >= self.config.velocity_interval_s:
+            self._close_block(len(self._block))
+        self._block.append(sample)
+        self._apply_velocities_until(t_s - self.config.velocity_hold_s)
+        return True
+
+    def _close_block(self, count: int) -> None:
+        """Average the first `count` held samples into one measurement, queued for fusion."""
+        samples, self._block = np.array(self._block[:count]), self._block[count:]
+        if len(samples):
+            self._velocities.append(tuple(samples.mean(axis=0)))
+
+    def _apply_velocities_until(self, t_s: float, close_open_average: bool = False) -> None:
+        """Fuse the held velocity averages up to `t_s`. Before a range, the samples up to its time that are still
+        being averaged are closed into one average first, so that they are not overtaken by it."""
+        if close_open_average:
+            self._close_block(sum(1 for sample in self._block if sample[0] <= t_s))
+        while self._velocities and self._velocities[0][0] <= t_s:
+            t_v, vx, vy, sigma = self._velocities.popleft()
+            if t_v < self.t_s:  # overtaken by a fix or a range fused at a later time
+                self.counters.velocities_superseded += 1
+                continue
+            self.predict(t_v)
+            H = np.zeros((2, 4))
+            H[0, 2] = H[1, 3] = 1.0
+            R = np.eye(2) * sigma**2
+            S = H @ self.P @ H.T + R
+            K = np.linalg.solve(S, H @ self.P).T
+            self.x = self.x + K @ (np.array([vx, vy]) - self.x[2:])
+            A = np.eye(4) - K @ H
+            self.P = A @ self.P @ A.T + K @ R @ K.T
+            self.counters.velocities += 1
 
     def _outcome(self, t_s, key, range_m, sigma_m, predicted, nis, outcome: str, used: bool) -> bool:
         if outcome != "fix":
@@ -274,6 +343,8 @@ class Navigator:
         if self.initialised and not reset:
             x, P = self._propagated(t_ref)
             velocity, velocity_cov = x[2:], P[2:, 2:]
+        elif self._fresh_velocity(t_ref) is not None:  # dead reckoning does not diverge with the acoustics
+            velocity, velocity_cov = self._fresh_velocity(t_ref)
         else:  # nothing known, or a filter suspected of divergence: its velocity is not to be trusted either
             velocity, velocity_cov = np.zeros(2), np.eye(2) * self.config.speed_sigma_mps**2
         fix = self._best_fix(ranges, t_ref, velocity, velocity_cov)
@@ -290,13 +361,20 @@ class Navigator:
         self.counters.fixes += 1
         P0 = np.zeros((4, 4))
         P0[:2, :2] = fix.covariance
-        P0[2:, 2:] = np.eye(2) * self.config.speed_sigma_mps**2
+        P0[2:, 2:] = velocity_cov if self._fresh_velocity(t_ref) is not None else np.eye(2) * self.config.speed_sigma_mps**2
         self.x = np.array([fix.x[0], fix.x[1], velocity[0], velocity[1]])
         self.P = P0
         self.t_s = float(t_ref)
         self.initialised = True
         self._recent_gated.clear()
         return True
+
+    def _fresh_velocity(self, t_ref: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """The newest velocity measurement and its covariance, if it is younger than `fresh_window_s`."""
+        if self.last_velocity is None or abs(t_ref - self.last_velocity[0]) > self.config.fresh_window_s:
+            return None
+        _, vx, vy, sigma = self.last_velocity
+        return np.array([vx, vy]), np.eye(2) * sigma**2
 
     def _best_fix(self, ranges: list[_Range], t_ref: float, velocity, velocity_cov) -> _Fix | None:
         fix = self._solve(ranges, t_ref, velocity, velocity_cov)
