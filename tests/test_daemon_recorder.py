@@ -30,6 +30,7 @@ SAMPLE = {
               "group_velocity_mps": np.float32(1429.7)},
     "nav": {"t_s": 1583858288.4, "x_m": -12.5, "y_m": 7.25, "vx_mps": 1.5, "vy_mps": 0.0, "sigma_h_m": 4.2,
             "outcome": "accepted", "covariance": np.eye(4)},
+    "velocity": {"t_s": 1583858289.0, "vx_mps": 1.49, "vy_mps": 0.013, "sigma_mps": 0.05},
     "environment": {"result": "ACCEPTED", "state": MappingProxyType({"eof_set_id": 4162980171, "sequence": 3})},
     "event": {"what": "reconnected", "after_s": 1.2},
 }

@@ -66,7 +66,8 @@ class OnboardDaemon:
         self.counters = {name: 0 for name in (
             "receptions", "beacon_pings", "owtt_unsynced", "owtt_refused", "ranges_out", "fallbacks", "nav_updates",
             "nav_gated", "commands", "commands_accepted", "commands_rejected", "acks_sent", "acks_failed",
-            "status_sent", "status_failed", "handler_errors", "socket_messages", "record_errors")}
+            "status_sent", "status_failed", "handler_errors", "socket_messages", "record_errors", "velocities_in",
+            "velocities_refused")}
         self.refusals: dict[str, int] = {}
         self.started_mono = clock()
         key = _read_key(config.paths.key_file)
@@ -353,6 +354,33 @@ class OnboardDaemon:
                 self.depth_m = float(depth)
             else:
                 log_event(log, logging.WARNING, "bad_depth", "bad depth from the navigation socket", value=repr(depth))
+        if self.config.navigation.velocity_source == "socket" and ("vx_mps" in message or "vy_mps" in message):
+            self._on_velocity(message)
+
+    def _on_velocity(self, message: dict) -> None:
+        """A dead-reckoning velocity line: checked, recorded (so a log replay navigates on it too), then fused."""
+        cfg = self.config.navigation
+        now = self.mission_time()
+        t_s = message.get("t_s", now)
+        values = {"t_s": t_s, "vx_mps": message.get("vx_mps"), "vy_mps": message.get("vy_mps"),
+                  "sigma_mps": message.get("sigma_mps", cfg.velocity_sigma_mps)}
+        if now is None:
+            problem = "mission time is not known yet (no modem clock)"
+        else:
+            problem = next((f"{name} must be a finite number, got {value!r}" for name, value in values.items()
+                            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)), None)
+        if problem is None and not values["sigma_mps"] > 0:
+            problem = f"sigma_mps must be > 0, got {values['sigma_mps']!r}"
+        if problem is None and abs(values["t_s"] - now) > cfg.velocity_max_skew_s:
+            problem = f"t_s {values['t_s']:.3f} is {values['t_s'] - now:+.1f} s from mission time (max {cfg.velocity_max_skew_s:g} s)"
+        if problem is None:
+            self._record("velocity", **values)
+            if self.nav.update_velocity(values["t_s"], values["vx_mps"], values["vy_mps"], values["sigma_mps"]):
+                self.counters["velocities_in"] += 1
+                return
+            problem = "out of time order"
+        self.counters["velocities_refused"] += 1
+        log_event(log, logging.WARNING, "bad_velocity", "velocity line refused", reason=problem)
 
     def _service_sockets(self) -> None:
         readers, writers = [], []

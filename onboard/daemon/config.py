@@ -22,6 +22,7 @@ __all__ = ["ConfigError", "DaemonConfig", "ModemConfig", "EnvironmentConfig", "R
 
 CRITERIA = ("nbc", "mbc")
 DEPTH_SOURCES = ("fixed", "socket")
+VELOCITY_SOURCES = ("none", "socket")
 
 
 class ConfigError(AcousticsError):
@@ -87,6 +88,10 @@ class NavigationConfig:
     initial_position_m: tuple | None = None  # (x, y); None: from the first ranges
     process_noise_mps2: float = 0.01
     gate_chi2: float = 9.0
+    # "socket": {"vx_mps", "vy_mps"[, "sigma_mps"][, "t_s"]} lines from the vehicle's dead reckoning (DVL/INS)
+    velocity_source: str = "socket"
+    velocity_sigma_mps: float = 0.05  # 1-sigma per axis of a velocity line that carries no sigma_mps
+    velocity_max_skew_s: float = 5.0  # a velocity line's t_s may differ from mission time by this much
 
 
 @dataclass(frozen=True)
@@ -309,7 +314,8 @@ def _beacons(path: Path, raw) -> tuple:
 
 
 def _navigation(r: _Reader) -> NavigationConfig:
-    r.unknown({"depth_source", "depth_m", "status_interval_s", "initial_position", "process_noise_mps2", "gate_chi2"})
+    r.unknown({"depth_source", "depth_m", "status_interval_s", "initial_position", "process_noise_mps2", "gate_chi2",
+               "velocity_source", "velocity_sigma_mps", "velocity_max_skew_s"})
     initial = r.get("initial_position", list, None)
     if initial is not None and (len(initial) != 2 or not all(isinstance(v, (int, float)) for v in initial)):
         r.fail("initial_position", f"must be [x_m, y_m], got {initial!r}")
@@ -320,6 +326,10 @@ def _navigation(r: _Reader) -> NavigationConfig:
         initial_position_m=tuple(float(v) for v in initial) if initial is not None else None,
         process_noise_mps2=r.get("process_noise_mps2", float, 0.01, _positive, "must be > 0"),
         gate_chi2=r.get("gate_chi2", float, 9.0, _positive, "must be > 0"),
+        velocity_source=r.get("velocity_source", str, "socket", lambda v: v in VELOCITY_SOURCES,
+                              f"must be one of {VELOCITY_SOURCES}"),
+        velocity_sigma_mps=r.get("velocity_sigma_mps", float, 0.05, _positive, "must be > 0 m/s"),
+        velocity_max_skew_s=r.get("velocity_max_skew_s", float, 5.0, _positive, "must be > 0 s"),
     )
 
 

@@ -1,9 +1,9 @@
 """`vo log replay`: feed a daemon log's travel times back through ranging and navigation.
 
 The log holds every input the daemon ranged on (`owtt` records: beacon, position, depths, OWTT, the seed q-hat it
-used, the profile hash) and every environment change (`environment` records), so a replay rebuilds the Virtual
-Ocean the vehicle held at each moment, runs the same `Ranger` (with a generous budget: a replay has time) and a
-fresh `Navigator`, and compares with the `range` and `nav` records the daemon wrote. Ranges the daemon computed in
+used, the profile hash), every environment change (`environment` records) and every dead-reckoning velocity
+(`velocity` records), so a replay rebuilds the Virtual Ocean the vehicle held at each moment, runs the same `Ranger`
+(with a generous budget: a replay has time) and a fresh `Navigator` fed the same velocities, and compares with the `range` and `nav` records the daemon wrote. Ranges the daemon computed in
 time come out identical; those it had to give as budget fallbacks come out as the estimate it had no time for, and
 are counted apart. With `sound_speed_mps` the ranges are OWTT x that speed instead: what a vehicle without a Virtual
 Ocean would have navigated on.
@@ -34,13 +34,16 @@ class ReplayResult:
     identical: int = 0  # of which equal to 1 mm
     max_range_difference_m: float = 0.0
     budget_fallbacks_in_log: int = 0
+    navs_compared: int = 0  # positions with a logged counterpart (same time and beacon)
+    max_position_difference_m: float = 0.0
     environment_changes: int = 0
     tail: str = ""
 
     def summary(self) -> dict:
         return {"ranges": len(self.ranges), "navs": len(self.navs), "compared": self.compared,
                 "identical": self.identical, "max_range_difference_m": self.max_range_difference_m,
-                "budget_fallbacks_in_log": self.budget_fallbacks_in_log,
+                "budget_fallbacks_in_log": self.budget_fallbacks_in_log, "navs_compared": self.navs_compared,
+                "max_position_difference_m": self.max_position_difference_m,
                 "environment_changes": self.environment_changes, "log_tail": self.tail}
 
 
@@ -88,7 +91,7 @@ def replay_log(path: str | Path, vo_dir: Path | None = None, sound_speed_mps: fl
                config_path: Path | None = None) -> ReplayResult:
     reader = LogReader(path)
     result = ReplayResult()
-    records = list(reader.records(["event", "owtt", "range", "environment"]))
+    records = list(reader.records(["event", "owtt", "range", "nav", "environment", "velocity"]))
     start = next((r.data for r in records if r.kind == "event" and r.data.get("what") == "start"), None)
     if start is None:
         raise RecorderError(f"{path}: no start record: not a daemon log")
@@ -101,13 +104,24 @@ def replay_log(path: str | Path, vo_dir: Path | None = None, sound_speed_mps: fl
     navigator = Navigator(NavigatorConfig(accel_psd_m2ps3=nav_cfg.process_noise_mps2, gate_chi2=nav_cfg.gate_chi2))
     ranger = None if oceans is None else _WaitingRanger(config.ranging.criterion)
     logged = {r.data["request"]: r.data for r in records if r.kind == "range"}
+    logged_navs = {(r.data["t_s"], r.data.get("beacon")): r.data for r in records if r.kind == "nav"}
+    ranged: dict[int, tuple[dict, tuple]] = {}  # request -> (its owtt record, the replayed range), until navigated
     try:
         for record in records:
             if record.kind == "environment" and record.data.get("changed"):
                 state = record.data["state"]
                 result.environment_changes += 1
+            elif record.kind == "velocity":
+                v = record.data
+                navigator.update_velocity(v["t_s"], v["vx_mps"], v["vy_mps"], v["sigma_mps"])
             elif record.kind == "owtt":
-                _replay_one(record.data, state, oceans, ranger, sound_speed_mps, navigator, config, logged, result)
+                owtt = record.data
+                ranged[owtt["request"]] = (owtt, _range_one(owtt, state, oceans, ranger, sound_speed_mps, logged, result))
+                if owtt["request"] not in logged:  # the log ends before its range: navigate on it now
+                    _navigate(*ranged.pop(owtt["request"]), navigator, config, logged_navs, result)
+            elif record.kind == "range" and record.data["request"] in ranged:
+                # The daemon navigated when the range came back, after any velocity that arrived meanwhile: so here.
+                _navigate(*ranged.pop(record.data["request"]), navigator, config, logged_navs, result)
     finally:
         if ranger is not None:
             ranger.close()
@@ -115,24 +129,28 @@ def replay_log(path: str | Path, vo_dir: Path | None = None, sound_speed_mps: fl
     return result
 
 
-def _replay_one(owtt: dict, state: dict, oceans, ranger, sound_speed_mps, navigator, config, logged, result) -> None:
+def _range_one(owtt: dict, state: dict, oceans, ranger, sound_speed_mps, logged, result) -> tuple:
+    """(range_m, fallback, group velocity) for one logged OWTT, compared with the daemon's range if it logged one."""
     if sound_speed_mps is not None:
-        range_m, fallback, velocity = owtt["owtt_s"] * sound_speed_mps, None, sound_speed_mps
-    else:
-        request = RangeRequest(beacon_id=owtt["beacon"], source_depth_m=owtt["source_depth_m"],
-                               receiver_depth_m=owtt["receiver_depth_m"], owtt_s=owtt["owtt_s"],
-                               ocean=oceans.of(state), seed_range_m=owtt["seed_range_m"], toa_time_s=owtt["t_s"])
-        record = ranger.range(request)
-        range_m, fallback, velocity = record.range_m, record.fallback, record.group_velocity_mps
-        original = logged.get(owtt["request"])
-        if original is not None:
-            if original.get("reason") == "budget":
-                result.budget_fallbacks_in_log += 1
-            else:
-                result.compared += 1
-                difference = abs(original["range_m"] - range_m)
-                result.identical += difference <= 1e-3
-                result.max_range_difference_m = max(result.max_range_difference_m, difference)
+        return owtt["owtt_s"] * sound_speed_mps, None, sound_speed_mps
+    request = RangeRequest(beacon_id=owtt["beacon"], source_depth_m=owtt["source_depth_m"],
+                           receiver_depth_m=owtt["receiver_depth_m"], owtt_s=owtt["owtt_s"],
+                           ocean=oceans.of(state), seed_range_m=owtt["seed_range_m"], toa_time_s=owtt["t_s"])
+    record = ranger.range(request)
+    original = logged.get(owtt["request"])
+    if original is not None:
+        if original.get("reason") == "budget":
+            result.budget_fallbacks_in_log += 1
+        else:
+            result.compared += 1
+            difference = abs(original["range_m"] - record.range_m)
+            result.identical += difference <= 1e-3
+            result.max_range_difference_m = max(result.max_range_difference_m, difference)
+    return record.range_m, record.fallback, record.group_velocity_mps
+
+
+def _navigate(owtt: dict, ranged: tuple, navigator, config, logged_navs, result) -> None:
+    range_m, fallback, velocity = ranged
     sigma = config.ranging.fallback_sigma_m if fallback else config.ranging.range_sigma_m
     accepted = navigator.update_range(owtt["t_s"], (owtt["beacon_x_m"], owtt["beacon_y_m"]), range_m, sigma,
                                       beacon_id=owtt["beacon"])
@@ -145,3 +163,8 @@ def _replay_one(owtt: dict, state: dict, oceans, ranger, sound_speed_mps, naviga
         e = navigator.estimate(owtt["t_s"])
         result.navs.append({"kind": "nav", "t_s": owtt["t_s"], "x_m": e.x_m, "y_m": e.y_m, "vx_mps": e.vx_mps,
                             "vy_mps": e.vy_mps, "sigma_h_m": e.sigma_h_m, "outcome": outcome})
+        original = logged_navs.get((owtt["t_s"], owtt["beacon"]))
+        if original is not None:
+            difference = math.hypot(original["x_m"] - e.x_m, original["y_m"] - e.y_m)
+            result.navs_compared += 1
+            result.max_position_difference_m = max(result.max_position_difference_m, difference)

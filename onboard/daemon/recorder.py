@@ -63,6 +63,8 @@ KINDS: dict[str, RecordKind] = {k.name: k for k in (
                ("beacon", "t_s", "owtt_s", "range_m", "fallback")),
     RecordKind("nav", "a navigation update: the estimate after one range (outcome: accepted, gated, fix, ...)",
                ("t_s", "x_m", "y_m", "vx_mps", "vy_mps", "sigma_h_m", "outcome")),
+    RecordKind("velocity", "a dead-reckoning velocity from the navigation socket (m/s east, north; 1-sigma per axis)",
+               ("t_s", "vx_mps", "vy_mps", "sigma_mps")),
     RecordKind("environment", "an environment command's decision and the state after it", ("result", "state")),
     RecordKind("event", "anything else worth keeping: start, stop, reconnect, an error", ("what",)),
 )}

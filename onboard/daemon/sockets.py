@@ -1,7 +1,8 @@
 """Local Unix stream sockets for the autonomy software and for health queries, without blocking the event loop.
 
 `JsonLineServer` broadcasts JSON lines (navigation fixes, ranges) to every connected client and collects the JSON
-lines clients send (e.g. `{"depth_m": 51.2}` from the depth sensor). A slow client whose buffer passes
+lines clients send (`{"depth_m": 51.2}` from the depth sensor; `{"t_s": ..., "vx_mps": 1.49, "vy_mps": 0.02,
+"sigma_mps": 0.05}` from the vehicle's dead reckoning, see `OnboardDaemon._on_velocity`). A slow client whose buffer passes
 `max_buffer_bytes` is dropped rather than allowed to stall the daemon. `StatusServer` answers each connection with one
 JSON health report and closes it (`vo onboard --status SOCKET` reads it).
 """
