@@ -240,10 +240,12 @@ def _cmd_hwsim(args) -> int:
                 args.parser.error(f"argument --fault-nodes: unknown node(s) {', '.join(unknown)}; the scenario has {', '.join(names)}")
             overrides["nodes"] = tuple(args.fault_nodes)
         scenario = load_scenario(args.scenario, overrides)
+        dead_reckoning = _dead_reckoning_sockets(args, scenario)
         sim = Simulator(scenario, speed=args.speed, data_dir=Path(args.data) if args.data else None,
                         replay_csv=Path(args.replay) if args.replay else None, seed=args.seed,
                         run_dir=Path(args.run_dir) if args.run_dir else None, truth_path=Path(args.truth) if args.truth else None,
-                        perfect_channel=args.perfect_channel, track_interval_s=args.track_interval, banner_on_open=args.banner_on_open)
+                        perfect_channel=args.perfect_channel, track_interval_s=args.track_interval, banner_on_open=args.banner_on_open,
+                        dead_reckoning_sockets=dead_reckoning)
     except (ScenarioError, OSError) as exc:
         print(f"vo hwsim: error: {exc}", file=sys.stderr)
         return 2
@@ -503,6 +505,21 @@ _PROBABILITY = _number(float, lambda v: 0.0 <= v <= 1.0, "a probability between 
 _FINITE = _number(float, math.isfinite, "a finite number")
 
 
+def _dead_reckoning_sockets(args, scenario) -> dict:
+    """--dead-reckoning NODE=SOCKET, checked against the scenario: the node must exist and move."""
+    sockets = {}
+    for item in args.dead_reckoning or []:
+        name, sep, path = item.partition("=")
+        node = next((n for n in scenario.nodes if n.name == name), None)
+        if not sep or not path:
+            args.parser.error(f"argument --dead-reckoning: expected NODE=SOCKET, got {item!r}")
+        if node is None or len(node.track_t_s) < 2:
+            moving = ", ".join(n.name for n in scenario.nodes if len(n.track_t_s) > 1) or "none"
+            args.parser.error(f"argument --dead-reckoning: {name!r} is not a moving node of the scenario (moving: {moving})")
+        sockets[name] = Path(path)
+    return sockets
+
+
 def _stall(text: str) -> tuple[float, float]:
     parts = text.split(",")
     try:
@@ -596,6 +613,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--garbage-every", type=_POSITIVE, help="fault: inject a garbage line every S simulated seconds")
     p.add_argument("--corrupt-frames", type=_PROBABILITY, help="fault: probability that a received frame fails its CRC")
     p.add_argument("--reopen-at", type=_NON_NEGATIVE, action="append", help="fault: close and reopen the ptys at T s (repeatable)")
+    p.add_argument("--dead-reckoning", action="append", metavar="NODE=SOCKET",
+                   help="send NODE's dead-reckoning velocity ([node.dead_reckoning]) as JSON lines to the Unix socket"
+                        " SOCKET, e.g. the vehicle daemon's navigation socket (repeatable)")
     p.add_argument("--stall", type=_stall, help="fault: START,DURATION in s: the port neither reads nor writes")
     p.add_argument("--lose-pps-at", type=_NON_NEGATIVE, help="fault: the modems lose their PPS at T s")
     p.add_argument("--skew-ppm", type=_FINITE, help="fault: clock drift (ppm) once PPS is lost")
@@ -631,6 +651,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cast", type=int, default=6, help="CTD cast of the truth ocean (and of the operator's fit)")
     p.add_argument("--out", default="out", help="folder for the figure and the run's files")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument("--no-dead-reckoning", action="store_true",
+                   help="navigate on the acoustic ranges alone (no DVL/INS velocity from hwsim)")
     p.set_defaults(func=_cmd_demo)
 
     p = sub.add_parser("topside", help="the TDA console: fit a CTD cast, rank EOF weights, send them to the vehicle")

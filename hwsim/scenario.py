@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
 import math
 import tomllib
@@ -12,6 +13,7 @@ import numpy as np
 
 from onboard import icex20
 
+from .deadreckoning import DeadReckoningSpec
 from .errors import ScenarioError
 from .nvram import load_mm2_names
 
@@ -71,6 +73,7 @@ class NodeSpec:
     clock: ClockSpec
     nvram: dict = field(default_factory=dict)  # overrides of the modem defaults
     transponder_channel: int | None = None  # 1-4 (A-D): answers $CCPDT interrogations on that channel
+    dead_reckoning: DeadReckoningSpec | None = None  # a moving node's velocity sensor ([node.dead_reckoning])
 
     def position(self, t_s: float) -> tuple[float, float]:
         """(x, y) in the camp frame at `t_s` seconds after the scenario start (linear between track points)."""
@@ -261,8 +264,32 @@ def _node(raw: dict, path: str, index: int, modem: ModemSpec) -> NodeSpec:
     channel = raw.get("transponder_channel")
     if channel is not None and channel not in (1, 2, 3, 4):
         raise ScenarioError(path, f"{where}.transponder_channel", f"must be 1-4, got {channel!r}")
+    dead_reckoning = _dead_reckoning(raw["dead_reckoning"], path, f"{where}.dead_reckoning", len(t) > 1) if "dead_reckoning" in raw else None
     return NodeSpec(name, modem_id, role, depths[0], depths[1], t, x, y, bool(raw.get("track_repeat", False)), raw.get("slot"),
-                    clock, nvram, channel)
+                    clock, nvram, channel, dead_reckoning)
+
+
+def _dead_reckoning(raw, path: str, where: str, moving: bool) -> DeadReckoningSpec:
+    if not moving:
+        raise ScenarioError(path, where, "only a node with a track moves: a fixed node has no velocity to sense")
+    if not isinstance(raw, dict):
+        raise ScenarioError(path, where, f"must be a table, got {raw!r}")
+    known = {f.name for f in dataclasses.fields(DeadReckoningSpec)}
+    unknown = set(raw) - known
+    if unknown:
+        raise ScenarioError(path, where, f"unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
+    values = {}
+    for key, value in raw.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ScenarioError(path, f"{where}.{key}", f"must be a finite number, got {value!r}")
+        values[key] = float(value)
+    spec = DeadReckoningSpec(**values)
+    for key in ("interval_s", "sigma_mps"):
+        if not getattr(spec, key) > 0:
+            raise ScenarioError(path, f"{where}.{key}", f"must be > 0, got {getattr(spec, key)}")
+    if spec.noise_mps < 0 or not -1 < spec.scale_error < 1:
+        raise ScenarioError(path, where, "noise_mps must be >= 0 and scale_error in (-1, 1)")
+    return spec
 
 
 def _read_scenario_toml(path: Path, depth: int = 0) -> dict:

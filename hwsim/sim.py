@@ -34,6 +34,7 @@ from onboard.acoustics.raytrace import Medium
 from onboard.fielddata import default_data_dir, read_ctd_casts, read_modem_events, read_profile_csv
 
 from .autopilot import BeaconAutopilot
+from .deadreckoning import DeadReckoningSensor, DeadReckoningSpec, SocketLineSender
 from .channel import AcousticChannel, Multipath, band_noise_db
 from .clock import SimClock
 from .fading import LinkFading, Noise, stream
@@ -137,13 +138,16 @@ class Stats:
 class Simulator:
     def __init__(self, scenario: Scenario, speed: float = 1.0, data_dir: Path | None = None, replay_csv: Path | None = None,
                  seed: int = 0, run_dir: Path | None = None, start_epoch_s: float | None = None, truth_path: Path | None = None,
-                 perfect_channel: bool = False, track_interval_s: float = 1.0, banner_on_open: bool = False):
+                 perfect_channel: bool = False, track_interval_s: float = 1.0, banner_on_open: bool = False,
+                 dead_reckoning_sockets: dict[str, Path] | None = None):
         self.scenario = scenario
         self.seed = seed
         self.speed = speed
         self.perfect_channel = perfect_channel
         self.track_interval_s = track_interval_s
         self.banner_on_open = banner_on_open
+        self.dead_reckoning_sockets = dict(dead_reckoning_sockets or {})
+        self.dead_reckoning_senders: dict[str, SocketLineSender] = {}
         self.data_dir = Path(data_dir) if data_dir else default_data_dir()
         self.rng = random.Random(seed)  # serial faults only; the channel has its own streams (fading.stream)
         self.codec = Codec(load_project_messages())
@@ -331,6 +335,8 @@ class Simulator:
                          fixed=not node.moving, slot=spec.slot, transponder_channel=spec.transponder_channel)
             if not node.moving:
                 entry |= dict(x_m=spec.track_x_m[0], y_m=spec.track_y_m[0])
+            if spec.name in self.dead_reckoning_sockets:
+                entry["dead_reckoning"] = dataclasses.asdict(spec.dead_reckoning or DeadReckoningSpec())
             nodes.append(entry)
         start = dt.datetime.fromtimestamp(self.clock.start, dt.timezone.utc)
         self.truth.write("header", format=TRUTH_FORMAT, version=TRUTH_VERSION, scenario=self.scenario.name,
@@ -346,6 +352,21 @@ class Simulator:
                 x, y = node.spec.position(self._elapsed(now))
                 self.truth.write("track", t_s=now, node=node.spec.name, x_m=round(x, 3), y_m=round(y, 3))
         self.schedule(now + self.track_interval_s, self._track)
+
+    def _start_dead_reckoning(self) -> None:
+        """Each node given a socket sends its dead-reckoning velocity there (hwsim/deadreckoning.py)."""
+        for name, path in self.dead_reckoning_sockets.items():
+            node = self.nodes[name]
+            spec = node.spec.dead_reckoning or DeadReckoningSpec()
+            sensor = DeadReckoningSensor(spec, node.spec.position, random.Random(f"{self.seed}:dead-reckoning:{name}"))
+            self.dead_reckoning_senders[name] = sender = SocketLineSender(path)
+            self._dead_reckoning(sensor, sender, self.now() + spec.interval_s)
+
+    def _dead_reckoning(self, sensor: DeadReckoningSensor, sender: SocketLineSender, t_s: float) -> None:
+        def tick() -> None:
+            sender.send(sensor.line(t_s, self._elapsed(t_s)))
+            self._dead_reckoning(sensor, sender, t_s + sensor.spec.interval_s)
+        self.schedule(t_s, tick)
 
     # --- set-up --------------------------------------------------------------------------------------------------------
 
@@ -384,6 +405,8 @@ class Simulator:
             self.truth.write("event", t_s=self.now(), node=node.spec.name, what="boot", detail=None)
         if self.replay_events is None and any(node.moving for node in self.nodes.values()):
             self._track()
+        if self.replay_events is None:
+            self._start_dead_reckoning()
         if self.replay_events is not None:
             self._schedule_replay()
         else:
@@ -583,6 +606,8 @@ class Simulator:
             self.truth.close()
 
     def close(self) -> None:
+        for sender in self.dead_reckoning_senders.values():
+            sender.close()
         for node in self.nodes.values():
             try:
                 self.selector.unregister(node.port.master)
