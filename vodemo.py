@@ -43,6 +43,7 @@ class DemoPlan:
     update_at_min: float = 8.0  # when the operator sends the fitted weights
     cast: int = 6  # the truth ocean's CTD cast, fitted by the operator
     converge_min: float = 3.0  # after the update, time allowed for navigation to settle before scoring "after"
+    dead_reckoning: bool = True  # hwsim's simulated DVL/INS feeds the daemon's navigation socket
 
 
 class DemoError(RuntimeError):
@@ -118,10 +119,12 @@ def run_programs(plan: DemoPlan, run: Path, log=print) -> dict:
     procs = {}
     out = {name: open(run / f"{name}.log", "w") for name in ("hwsim", "onboard", "topside")}
     try:
-        log(f"hwsim: ICEX20 network, truth = CTD cast {plan.cast}, x{plan.speed:g}, {plan.minutes:g} simulated min")
+        log(f"hwsim: ICEX20 network, truth = CTD cast {plan.cast}, x{plan.speed:g}, {plan.minutes:g} simulated min"
+            + (", the vehicle's DVL/INS velocity on the daemon's navigation socket" if plan.dead_reckoning else ""))
         procs["hwsim"] = subprocess.Popen(
             _vo("hwsim", "--scenario", SCENARIO, "--speed", plan.speed, "--duration", duration_s, "--run-dir", run / "hwsim",
-                "--map", run / "ports.json", "--truth", run / "truth.jsonl"),
+                "--map", run / "ports.json", "--truth", run / "truth.jsonl",
+                *(("--dead-reckoning", f"vehicle={run / 'nav.sock'}") if plan.dead_reckoning else ())),
             cwd=ROOT, stdout=out["hwsim"], stderr=subprocess.STDOUT)
         _wait_for(run / "ports.json", 120, procs["hwsim"], "vo hwsim")
         document = json.loads((run / "ports.json").read_text())
@@ -308,12 +311,22 @@ def summarize(plan: DemoPlan, truth: dict, daemon: dict, naive: dict, update: di
         "naive_1440": {"median_abs_range_error_m": naive["range_window"]["median"],
                        "position_error_m_p95": naive["position_window"]["p95"],
                        "position_error_m_p50": naive["position_window"]["median"]},
+        "dead_reckoning": next((n.get("dead_reckoning") for n in truth["header"]["nodes"] if n["name"] == "vehicle"), None),
+        "velocities_in": counts["velocities"],
         "plan": vars(plan),
     }
 
 
 def _fmt(value, unit="m") -> str:
     return "   -  " if value is None else f"{value:6.2f} {unit}"
+
+
+def _dead_reckoning_line(s: dict) -> str:
+    dr = s["dead_reckoning"]
+    if not dr:
+        return "  navigation: acoustic ranges only (no dead reckoning)"
+    return (f"  navigation: acoustic ranges + {s['velocities_in']} dead-reckoning velocities (simulated DVL/INS:"
+            f" {dr['heading_bias_deg']:g} deg heading bias, {100 * dr['scale_error']:g} % scale, {dr['noise_mps']:g} m/s noise)")
 
 
 def format_summary(s: dict) -> str:
@@ -323,6 +336,7 @@ def format_summary(s: dict) -> str:
         .format(cast=s["plan"]["cast"]),
         f"  update: {'applied' if u['applied'] else 'NOT applied'} ({u['result'] or 'no answer'}), sequence {u['sequence']}",
         f"  {s['owtts']} travel times -> {s['ranges_out']} ranges, {s['fallbacks']} fallbacks",
+        _dead_reckoning_line(s),
         "",
         "  |range error| per beacon (median)      before update    after update",
     ]
@@ -386,7 +400,8 @@ def plot(path: Path, truth: dict, daemon: dict, naive: dict, update_utc_s: float
 
 
 def main(args) -> int:
-    plan = DemoPlan(speed=args.speed, minutes=args.minutes, update_at_min=args.update_at, cast=args.cast)
+    plan = DemoPlan(speed=args.speed, minutes=args.minutes, update_at_min=args.update_at, cast=args.cast,
+                    dead_reckoning=not args.no_dead_reckoning)
     if not 0 < plan.update_at_min < plan.minutes:
         print("vo demo: error: --update-at must fall inside the run (0 < update-at < minutes)", file=sys.stderr)
         return 2
@@ -402,7 +417,7 @@ def main(args) -> int:
         logs = sorted((run / "log").glob("*.volog"))
         if not logs:
             raise DemoError(f"the daemon wrote no log in {run / 'log'}")
-        records = _export(logs[-1], "owtt,range,nav,environment")
+        records = _export(logs[-1], "owtt,range,nav,environment,velocity")
     except (DemoError, subprocess.SubprocessError, OSError, KeyError) as exc:
         print(f"vo demo: error: {exc} (the programs' logs are in {run})", file=sys.stderr)
         return 1
@@ -419,7 +434,8 @@ def main(args) -> int:
     naive_ranges, naive_navs = _replay_naive(logs[-1])
     naive = score(truth, naive_ranges, naive_navs, update["utc_s"], settle_s)
     naive["range_window"], naive["position_window"] = naive["range_after"], naive["position_after"]
-    counts = {"owtts": sum(k == "owtt" for k in kinds), "ranges": len(ranges), "fallbacks": sum(bool(r["fallback"]) for r in ranges)}
+    counts = {"owtts": sum(k == "owtt" for k in kinds), "ranges": len(ranges), "fallbacks": sum(bool(r["fallback"]) for r in ranges),
+              "velocities": sum(k == "velocity" for k in kinds)}
     summary = summarize(plan, truth, daemon, naive, update, counts)
     figure = out / "demo_track.png"
     plot(figure, truth, daemon, naive, update["utc_s"])

@@ -26,9 +26,9 @@ SKIP = {
     ".venv/bin/vo onboard": "the vehicle daemon needs a modem (a serial device) and runs until stopped;"
                             " tests/test_daemon_*.py run it against hwsim",
     ".venv/bin/vo demo": "hwsim, the daemon and the console for 30 simulated minutes (minutes of wall time);"
-                         " its parts are tested on their own",
+                         " tests/test_demo.py runs it for 12 simulated minutes",
     ".venv/bin/vo log show|export|replay": "needs a daemon log: tests/test_daemon_recorder.py writes and reads one,"
-                                           " and vo demo replays its own with --sound-speed",
+                                           " and tests/test_demo.py replays the log of its run",
 }
 
 # README command -> the concrete command run instead ({tmp}: a fresh folder, {vo}: the packaged data folder).

@@ -1,0 +1,51 @@
+"""`vo demo` end to end, shortened: the three programs on ptys, the update, the scoring, and the log replay of the run.
+
+The full run (30 simulated minutes, README's first command) is what the closing notes quote; this one keeps the
+suite's time: 12 simulated minutes at x15, the update at minute 4, scored from minute 7."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    run = subprocess.run([sys.executable, "-m", "vocli", "demo", "--minutes", "12", "--update-at", "4", "--speed", "15",
+                          "--json", "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    return json.loads(run.stdout), out
+
+
+def test_the_update_is_applied_and_every_travel_time_gets_a_range(demo):
+    summary, out = demo
+    assert summary["update"] == summary["update"] | {"applied": True, "acked": True, "sequence": 1, "result": "ACCEPTED"}
+    assert summary["owtts"] >= 20 and summary["ranges_out"] == summary["owtts"]
+    assert summary["velocities_in"] > 500  # 12 simulated minutes of 1 Hz dead reckoning, less the start-up
+    assert (out / "demo_track.png").stat().st_size > 10_000
+
+
+def test_the_fitted_ocean_ranges_better_than_the_baseline_and_navigates_inside_the_goal(demo):
+    summary, _ = demo
+    before, after = summary["range_error_m"]["before"], summary["range_error_m"]["after"]
+    assert after["n"] >= 10 and after["median"] < 1.0 and after["median"] < before["median"]
+    assert summary["position_error_m"]["p95"] < 10.0
+    assert summary["naive_1440"]["median_abs_range_error_m"] > after["median"]
+
+
+def test_the_log_replays_to_the_same_ranges_and_positions(demo):
+    _, out = demo
+    log = next((out / "demo-run" / "log").glob("*.volog"))
+    run = subprocess.run([sys.executable, "-m", "vocli", "log", "replay", str(log), "--json"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    result = json.loads(run.stdout.splitlines()[-1])
+    assert result["compared"] == result["ranges"] > 0 and result["identical"] == result["compared"]
+    assert result["navs_compared"] >= result["ranges"] - 3 and result["max_position_difference_m"] < 1e-6
