@@ -66,7 +66,7 @@ class OnboardDaemon:
         self.counters = {name: 0 for name in (
             "receptions", "beacon_pings", "owtt_unsynced", "owtt_refused", "ranges_out", "fallbacks", "nav_updates",
             "nav_gated", "commands", "commands_accepted", "commands_rejected", "acks_sent", "acks_failed",
-            "status_sent", "status_failed", "handler_errors", "socket_messages", "record_errors")}
+            "status_sent", "status_failed", "handler_errors", "socket_messages", "socket_bad_depths", "record_errors")}
         self.refusals: dict[str, int] = {}
         self.started_mono = clock()
         key = _read_key(config.paths.key_file)
@@ -91,7 +91,8 @@ class OnboardDaemon:
         # The worker wakes the loop the moment a range is ready, so a range never waits for the next poll.
         self.ranger = Ranger(budget_s=config.ranging.budget_s, criterion=config.ranging.criterion, clock=clock,
                              on_ready=self.link.wake)
-        self.nav_socket = JsonLineServer(config.paths.socket) if config.paths.socket else None
+        self.nav_socket = (JsonLineServer(config.paths.socket, on_bad_line=self._on_socket_bad_line)
+                           if config.paths.socket else None)
         self.status_socket = StatusServer(config.paths.status_socket, self.health) if config.paths.status_socket else None
         self.next_status_utc_s: float | None = None
         self.pending: dict[int, dict] = {}  # ranging request id -> the inputs (for the record and navigation)
@@ -338,6 +339,8 @@ class OnboardDaemon:
             "device": self.config.modem.device, "link": dict(self.link.counters), "session": self.session.health(),
             "daemon": dict(self.counters), "owtt_refusals": dict(self.refusals), "ranger": dataclasses.asdict(self.ranger.stats),
             "environment": self.keeper.state.to_json(), "profile_hash": self.ocean.profile_hash,
+            "depth_m": self.depth_m, "depth_source": self.config.navigation.depth_source,
+            "nav_socket": self.nav_socket.stats() if self.nav_socket else None,
             "navigation": None if estimate is None else {"x_m": estimate.x_m, "y_m": estimate.y_m, "sigma_h_m": estimate.sigma_h_m},
             "navigation_counters": dataclasses.asdict(self.nav.counters),
             "recorder": str(self.recorder.path),
@@ -349,10 +352,18 @@ class OnboardDaemon:
         self.counters["socket_messages"] += 1
         if self.config.navigation.depth_source == "socket" and "depth_m" in message:
             depth = message["depth_m"]
-            if isinstance(depth, (int, float)) and math.isfinite(depth) and 0 <= depth <= self.config.environment.bottom_depth_m:
-                self.depth_m = float(depth)
+            depth_m = _finite_float(depth)
+            if depth_m is not None and 0 <= depth_m <= self.config.environment.bottom_depth_m:
+                self.depth_m = depth_m
             else:
-                log_event(log, logging.WARNING, "bad_depth", "bad depth from the navigation socket", value=repr(depth))
+                self.counters["socket_bad_depths"] += 1
+                log_event(log, logging.WARNING, "bad_depth", "bad depth from the navigation socket", value=repr(depth),
+                          bottom_depth_m=self.config.environment.bottom_depth_m)
+
+    def _on_socket_bad_line(self, reason: str, line: bytes) -> None:
+        """A line a socket client sent that is no JSON object: skipped (the server counts it), logged with its start."""
+        log_event(log, logging.WARNING, "socket_bad_line", "bad line from a navigation socket client", reason=reason,
+                  line=line[:200].decode("utf-8", "replace"))
 
     def _service_sockets(self) -> None:
         readers, writers = [], []
@@ -365,11 +376,17 @@ class OnboardDaemon:
             return
         readable, writable, _ = select.select(readers, writers, [], 0)
         for sock in readable:
-            if sock is self.status_socket:
-                self.status_socket.on_readable()
-            else:
-                for message in self.nav_socket.on_readable(sock):
-                    self._on_socket_message(message)
+            # As for modem events: nothing a socket client sends may stop the loop (logged, counted, survived).
+            try:
+                if sock is self.status_socket:
+                    self.status_socket.on_readable()
+                else:
+                    for message in self.nav_socket.on_readable(sock):
+                        self._on_socket_message(message)
+            except Exception as exc:
+                self.counters["handler_errors"] += 1
+                log.exception("socket handler failed", extra={"event": "handler_error", "kind": "socket",
+                                                              "error": str(exc)})
         for sock in writable:
             self.nav_socket.on_writable(sock)
 
@@ -411,6 +428,18 @@ class OnboardDaemon:
                     closer()
                 except Exception:
                     log.exception("close failed", extra={"event": "close_error"})
+
+
+def _finite_float(value) -> float | None:
+    """A JSON number as a finite float, else None. JSON true/false arrive as bool, a subclass of int (`true` is no
+    depth of 1 m), and a JSON integer may have hundreds of digits: float() of it overflows rather than giving inf."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    try:
+        number = float(value)
+    except OverflowError:
+        return None
+    return number if math.isfinite(number) else None
 
 
 def _clip(value: float, bound: float) -> float:

@@ -2,8 +2,19 @@
 
 `JsonLineServer` broadcasts JSON lines (navigation fixes, ranges) to every connected client and collects the JSON
 lines clients send (e.g. `{"depth_m": 51.2}` from the depth sensor). A slow client whose buffer passes
-`max_buffer_bytes` is dropped rather than allowed to stall the daemon. `StatusServer` answers each connection with one
-JSON health report and closes it (`vo onboard --status SOCKET` reads it).
+`max_buffer_bytes` is dropped rather than allowed to stall the daemon. A line that is not a JSON object (or a partial
+line past `max_line_bytes`) is counted in `bad_lines`, handed to `on_bad_line(reason, line)` if given, and skipped:
+the client stays connected. `StatusServer` answers each connection with one JSON health report and closes it
+(`vo onboard --status SOCKET` reads it).
+
+The daemon's lines on the navigation socket (app.py `_on_range`), one JSON object each:
+- ``{"type": "range", ...}`` for every travel time: request, beacon, t_s (the TOA, modem UTC in POSIX s), tx_utc_s,
+  owtt_s, range_m (horizontal), group_velocity_mps, criterion, bounces, fallback and reason (null unless the budget
+  or the ray tables failed), latency_s, profile_hash, nav_outcome;
+- ``{"type": "nav", ...}`` after every range once the filter has a fix: t_s (that range's TOA), x_m and y_m (east and
+  north of the camp), vx_mps, vy_mps, depth_m (the depth in use), sigma_h_m (DRMS, the square root of
+  covariance[0][0] + covariance[1][1]), covariance (4 x 4 over [x, y, vx, vy] in m and m/s), outcome, beacon.
+Clients may send ``{"depth_m": 51.2}`` (used when ``[navigation] depth_source = "socket"``, 0 m to the bottom depth).
 """
 
 from __future__ import annotations
@@ -11,6 +22,7 @@ from __future__ import annotations
 import json
 import os
 import socket
+from collections.abc import Callable
 from pathlib import Path
 
 from .jsonlog import jsonable
@@ -31,13 +43,24 @@ def _listen(path: Path) -> socket.socket:
 
 
 class JsonLineServer:
-    def __init__(self, path: Path, max_buffer_bytes: int = 1 << 20, max_line_bytes: int = 4096):
+    def __init__(self, path: Path, max_buffer_bytes: int = 1 << 20, max_line_bytes: int = 4096,
+                 on_bad_line: Callable[[str, bytes], None] | None = None):
         self.path = Path(path)
         self.sock = _listen(self.path)
         self.max_buffer_bytes, self.max_line_bytes = max_buffer_bytes, max_line_bytes
+        self.on_bad_line = on_bad_line
         self.clients: dict[socket.socket, dict] = {}
         self.dropped_clients = 0
         self.bad_lines = 0
+
+    def stats(self) -> dict:
+        """Counters for the health report."""
+        return {"clients": len(self.clients), "dropped_clients": self.dropped_clients, "bad_lines": self.bad_lines}
+
+    def _bad_line(self, reason: str, line: bytes) -> None:
+        self.bad_lines += 1
+        if self.on_bad_line is not None:
+            self.on_bad_line(reason, line)
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -75,20 +98,24 @@ class JsonLineServer:
         messages = []
         *lines, state["in"] = state["in"].split(b"\n")
         if len(state["in"]) > self.max_line_bytes:
+            self._bad_line(f"line longer than {self.max_line_bytes} bytes", state["in"])
             state["in"] = b""
-            self.bad_lines += 1
         for line in lines:
             if not line.strip():
                 continue
+            if len(line) > self.max_line_bytes:  # a whole line in one read is held to the same limit as a partial one
+                self._bad_line(f"line longer than {self.max_line_bytes} bytes", line)
+                continue
             try:
                 obj = json.loads(line)
-            except (ValueError, UnicodeDecodeError):
-                self.bad_lines += 1
+            except (ValueError, UnicodeDecodeError, RecursionError) as exc:
+                # RecursionError: a line of a thousand "[" is short, and json gives up nesting it
+                self._bad_line(f"not JSON ({type(exc).__name__}: {exc})", line)
                 continue
             if isinstance(obj, dict):
                 messages.append(obj)
             else:
-                self.bad_lines += 1
+                self._bad_line(f"a JSON {type(obj).__name__}, not an object", line)
         return messages
 
     def on_writable(self, sock) -> None:
