@@ -1,8 +1,9 @@
-"""Hardware-in-the-loop helpers: run hwsim in a thread and talk to its ptys through pyserial."""
+"""Hardware-in-the-loop helpers: run hwsim in a thread, talk to its ptys through pyserial, run the vehicle daemon's loop."""
 
 from __future__ import annotations
 
 import contextlib
+import threading
 import time
 from pathlib import Path
 
@@ -67,3 +68,29 @@ class Client:
 
     def close(self) -> None:
         self.port.close()
+
+
+class DaemonThread:
+    """The vehicle daemon's loop in a thread (its `run` wants the main thread for signals)."""
+
+    def __init__(self, config):
+        from onboard.daemon.app import OnboardDaemon  # here: the hwsim tests that use this module need no daemon
+
+        self.daemon = OnboardDaemon(config)
+        self._stop = threading.Event()
+        self.error: BaseException | None = None
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        try:
+            while not self._stop.is_set():
+                self.daemon.step(0.02)
+        except BaseException as exc:  # the test fails on it in stop()
+            self.error = exc
+
+    def stop(self):
+        self._stop.set()
+        self.thread.join(5)
+        self.daemon.close()
+        assert self.error is None, f"the daemon's loop died: {self.error!r}"

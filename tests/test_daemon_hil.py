@@ -6,7 +6,6 @@ Both sides are real serial ports (pyserial on ptys); the topside host is the onb
 
 from __future__ import annotations
 
-import threading
 import time
 from pathlib import Path
 
@@ -14,10 +13,9 @@ from pathlib import Path
 from codec.bits import Authenticator, Codec
 from codec.messages import load_project_messages
 from onboard.daemon import ModemSession, Priority, Reception, SerialLink, SessionConfig, TxWindow
-from onboard.daemon.app import OnboardDaemon
 from onboard.daemon.config import load_config
 
-from hil import running
+from hil import DaemonThread, running
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "firmware_configs" / "vehicles" / "icex20.toml"
@@ -52,30 +50,6 @@ key_file = "{tmp_path / 'key'}"
     path = tmp_path / "vehicle.toml"
     path.write_text(text)
     return load_config(path)
-
-
-class DaemonThread:
-    """The daemon's loop in a thread (its `run` wants the main thread for signals)."""
-
-    def __init__(self, config):
-        self.daemon = OnboardDaemon(config)
-        self._stop = threading.Event()
-        self.error: BaseException | None = None
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
-
-    def _run(self):
-        try:
-            while not self._stop.is_set():
-                self.daemon.step(0.02)
-        except BaseException as exc:  # the test fails on it below
-            self.error = exc
-
-    def stop(self):
-        self._stop.set()
-        self.thread.join(5)
-        self.daemon.close()
-        assert self.error is None, f"the daemon's loop died: {self.error!r}"
 
 
 class Topside:

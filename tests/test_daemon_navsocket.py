@@ -1,0 +1,150 @@
+"""The navigation socket, hardware in the loop: the daemon on hwsim's vehicle pty, an autonomy client on its socket.
+
+tests/scenarios/daemon_nav.toml: the vehicle fixed at (0, 0) m, 50 m deep, and three beacons (north, east, west) on
+an 8 s cycle, so the daemon has a least-squares fix within a cycle and an EKF estimate after every range. The client
+is a plain Unix stream socket speaking JSON lines, as the autonomy software would (onboard/daemon/sockets.py).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+
+from onboard.daemon.config import load_config
+from onboard.daemon.sockets import query_status
+
+from hil import DaemonThread, running
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE = ROOT / "firmware_configs" / "vehicles" / "icex20.toml"
+SPEED = 10.0
+FIELD = [-6.112, 15.368, -1.441, 2.219, 0.138, -0.322, -1.994]  # the scenario's truth ocean
+BEACONS = {11: ("north", (490.0, 1372.0), 0), 10: ("east", (1416.1, -530.7), 1), 12: ("west", (-1354.2, 938.2), 2)}
+CONFIG_DEPTH_M = 50.0
+# The fields of a "nav" line (app.py `_on_range`), documented in onboard/daemon/sockets.py.
+NAV_FIELDS = {"type", "t_s", "x_m", "y_m", "vx_mps", "vy_mps", "depth_m", "sigma_h_m", "covariance", "outcome", "beacon"}
+
+
+def _config(tmp_path: Path, device: str, data_dir: Path):
+    """The sample vehicle file with the scenario's three beacons, its schedule (own slot 3) and depth from the socket."""
+    text = f"""base = "{SAMPLE}"
+[modem]
+device = "{device}"
+[environment]
+vo_dir = "{data_dir}"
+initial_weights = {FIELD}
+[schedule]
+cycle_s = 8.0
+slot_s = 2.0
+epoch_s = 0.0
+own_slot = 3
+[navigation]
+depth_source = "socket"
+depth_m = {CONFIG_DEPTH_M}
+[paths]
+state_dir = "{tmp_path / 'state'}"
+log_dir = "{tmp_path / 'log'}"
+key_file = "{tmp_path / 'no-key'}"
+socket = "{tmp_path / 'nav.sock'}"
+status_socket = "{tmp_path / 'status.sock'}"
+"""
+    for beacon_id, (name, (x_m, y_m), slot) in BEACONS.items():
+        text += f'[[beacon]]\nid = {beacon_id}\nname = "{name}"\nposition = [{x_m}, {y_m}]\ndepth_m = 30.0\nslot = {slot}\n'
+    path = tmp_path / "vehicle.toml"
+    path.write_text(text)
+    return load_config(path)
+
+
+class NavClient:
+    """The autonomy software's end of the navigation socket: JSON lines in, JSON lines out."""
+
+    def __init__(self, path: Path):
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        self.sock.connect(str(path))
+        self.sock.settimeout(0.1)
+        self._partial = b""
+        self.records: list[dict] = []
+
+    def send(self, data: bytes) -> None:
+        self.sock.sendall(data)
+
+    def until(self, predicate, timeout_s: float = 15.0) -> dict:
+        """Read lines until one satisfies `predicate` (returned); every line read is kept in `records`."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            try:
+                data = self.sock.recv(65536)
+            except socket.timeout:
+                continue
+            assert data, "the daemon closed the navigation socket"
+            *lines, self._partial = (self._partial + data).split(b"\n")
+            for line in lines:
+                record = json.loads(line)  # every line the daemon writes is one JSON object
+                self.records.append(record)
+                if predicate(record):
+                    return record
+        raise AssertionError(f"no matching line within {timeout_s} s; last lines {self.records[-4:]}")
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def _is_nav(record: dict) -> bool:
+    return record["type"] == "nav"
+
+
+def test_the_navigation_socket_streams_estimates_takes_depth_and_survives_bad_lines(tmp_path, data_dir, caplog):
+    caplog.set_level(logging.WARNING, logger="vo.onboard")
+    with running("daemon_nav.toml", speed=SPEED, perfect_channel=True) as sim:
+        config = _config(tmp_path, sim.port_map()["vehicle"]["link"], data_dir)
+        daemon = DaemonThread(config)
+        client = NavClient(config.paths.socket)
+        try:
+            nav = client.until(_is_nav)
+            # An estimate: position (m), velocity (m/s), the 4x4 covariance of [x, y, vx, vy], the TOA time (UTC s).
+            assert set(nav) == NAV_FIELDS
+            assert abs(nav["t_s"] - sim.now()) < 2.0 * SPEED  # mission time, not wall time; at most a cycle old
+            assert math.hypot(nav["x_m"], nav["y_m"]) < 10.0  # the vehicle is at (0, 0)
+            covariance = np.array(nav["covariance"])
+            assert covariance.shape == (4, 4) and np.allclose(covariance, covariance.T)
+            assert np.all(np.linalg.eigvalsh(covariance) > 0)
+            assert nav["sigma_h_m"] == math.sqrt(covariance[0, 0] + covariance[1, 1])
+            assert nav["beacon"] in BEACONS and nav["depth_m"] == CONFIG_DEPTH_M
+            ranges = [r for r in client.records if r["type"] == "range"]
+            assert ranges and all(r["beacon"] in BEACONS and r["fallback"] is None for r in ranges)
+            for r in ranges:  # horizontal ranges to a vehicle at the origin
+                assert abs(r["range_m"] - math.hypot(*BEACONS[r["beacon"]][1])) < 10.0
+
+            # The depth sensor's line becomes the depth of the next estimates.
+            client.send(b'{"depth_m": 42.5}\n')
+            assert client.until(lambda r: _is_nav(r) and r["depth_m"] != CONFIG_DEPTH_M)["depth_m"] == 42.5
+
+            # Lines that are no JSON object, and depths that are no depth: each refused, logged and counted.
+            bad_lines = [b"not json", b"[1, 2]", b'{"depth_m": 4', b"[" * 1500]  # the last: too deep for json
+            bad_depths = [b'{"depth_m": true}', b'{"depth_m": 1' + b"0" * 400 + b"}", b'{"depth_m": -3}']
+            client.send(b"\n".join(bad_lines + bad_depths) + b'\n{"depth_m": 41.0}\n')
+            assert client.until(lambda r: _is_nav(r) and r["depth_m"] != 42.5)["depth_m"] == 41.0  # same connection
+
+            second = NavClient(config.paths.socket)  # and the socket still takes new clients
+            try:
+                assert second.until(_is_nav)["depth_m"] == 41.0
+            finally:
+                second.close()
+            health = query_status(config.paths.status_socket)
+            assert health["depth_m"] == 41.0
+            assert health["nav_socket"]["bad_lines"] == len(bad_lines)
+            assert health["daemon"]["socket_bad_depths"] == len(bad_depths)
+            assert health["daemon"]["socket_messages"] == 1 + len(bad_depths) + 1
+            assert health["daemon"]["handler_errors"] == 0
+            events = [getattr(record, "event", "") for record in caplog.records]
+            assert events.count("socket_bad_line") == len(bad_lines) and events.count("bad_depth") == len(bad_depths)
+            assert daemon.thread.is_alive()
+        finally:
+            client.close()
+            daemon.stop()
