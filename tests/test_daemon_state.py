@@ -26,6 +26,7 @@ from onboard.daemon import (
     weights_hash16,
 )
 from onboard.daemon import state as state_module
+from onboard.ocean import VirtualOcean
 
 KEY = b"virtual-ocean-test-key-0123456789"
 NOW_S = 1_583_858_280.0  # 2020-03-10T16:38:00Z
@@ -131,6 +132,43 @@ def test_select_and_base_offset(sets, ids, tmp_path, signer):
     assert dict(kept.state.base_offsets) == {0: 1.25, 10: -0.5} and kept.state.weights[0] == 2.0
     restored = send(keeper, signer, "EnvironmentBaseOffset", {"eof_set_id": ids[1], "sequence": 5, "time": NOW_S})
     assert restored.result == "ACCEPTED" and not restored.state.base_offsets
+
+
+def test_every_state_the_keeper_makes_has_an_ocean_and_a_daemon_starts_on_it(sets, ids, tmp_path, signer, data_dir):
+    # A base offset, then weights on top of it: the daemon switches to (and after a restart resumes) each state's
+    # ocean through ocean_of. It once refused a state with base offsets, so such a state persisted before the Ack
+    # could neither be acknowledged nor resumed: the daemon exited at every start.
+    from onboard.daemon.app import OnboardDaemon
+    from onboard.daemon.config import load_config
+    from onboard.daemon.state import ocean_of
+
+    keeper = make_keeper(sets, tmp_path / "state", ids)
+    offsets = [{"level": 0, "offset": 1.25}, {"level": 10, "offset": -0.5}]
+    based = send(keeper, signer, "EnvironmentBaseOffset", {"eof_set_id": ids[0], "sequence": 1, "time": NOW_S,
+                                                          "offsets": offsets})
+    weighted = send(keeper, signer, "EnvironmentUpdate", update(ids[0], 2, [{"index": 1, "weight": 2.0}]))
+    # The ocean's own commands, as the operator's messages read: offsets first, then weights on that base.
+    offset_ocean = VirtualOcean.from_eof_set(sets[ids[0]]).with_base_offset({0: 1.25, 10: -0.5})
+    for decision, expected in ((based, offset_ocean), (weighted, offset_ocean.with_weights({1: 2.0}))):
+        ocean = ocean_of(decision.state, sets[ids[0]], 2680.0, "spline")
+        assert ocean.profile_hash == expected.profile_hash
+        assert ocean.weights_hash16 == decision.state.weights_hash  # what VehicleStatus reports to topside
+    config = tmp_path / "vehicle.toml"
+    config.write_text(f"""base = "{Path(__file__).resolve().parents[1] / 'firmware_configs' / 'vehicles' / 'icex20.toml'}"
+[modem]
+device = "{tmp_path / 'no-modem'}"
+[environment]
+vo_dir = "{tmp_path / 'vo'}"
+[paths]
+state_dir = "{tmp_path / 'state'}"
+log_dir = "{tmp_path / 'log'}"
+key_file = "{tmp_path / 'no-key'}"
+""")
+    daemon = OnboardDaemon(load_config(config))  # resumes the saved state; the port is opened only by the loop
+    try:
+        assert daemon.keeper.state == weighted.state and daemon.ocean.profile_hash == ocean.profile_hash
+    finally:
+        daemon.close()
 
 
 def test_update_naming_another_loaded_set_switches_to_it(sets, ids, tmp_path, signer):

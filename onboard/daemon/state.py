@@ -105,9 +105,15 @@ def _quantise(value: float, resolution: float) -> float:
 
 
 def ocean_of(state: EnvironmentState, eof_set: EofSet, bottom_depth_m: float, interpolation: str) -> VirtualOcean:
-    """The Virtual Ocean an environment state describes (its set, weights or base offset, over a flat bottom)."""
-    return VirtualOcean.from_eof_set(eof_set, state.weights, bottom_depth_m, interpolation,
+    """The Virtual Ocean an environment state describes (its set, its base offsets, its weights, over a flat bottom).
+
+    A state always has weights, and they may sit on top of base offsets (an EnvironmentUpdate after an
+    EnvironmentBaseOffset keeps the offsets, see `EnvironmentKeeper._apply`). `VirtualOcean.from_eof_set` takes
+    weights or a base offset, not both, so the offset base is built first and then weighted (`with_weights` keeps it).
+    """
+    base = VirtualOcean.from_eof_set(eof_set, None, bottom_depth_m, interpolation,
                                      base_offset=dict(state.base_offsets) or None)
+    return base.with_weights(state.weights)
 
 
 def sequence_is_newer(sequence: int, last: int | None, modulus: int = SEQUENCE_MODULUS) -> bool:
