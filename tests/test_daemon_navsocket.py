@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from onboard.daemon.config import load_config
+from onboard.daemon.logreplay import replay_log
 from onboard.daemon.sockets import query_status
 
 from hil import DaemonThread, running
@@ -31,7 +32,7 @@ CONFIG_DEPTH_M = 50.0
 NAV_FIELDS = {"type", "t_s", "x_m", "y_m", "vx_mps", "vy_mps", "depth_m", "sigma_h_m", "covariance", "outcome", "beacon"}
 
 
-def _config(tmp_path: Path, device: str, data_dir: Path):
+def _config(tmp_path: Path, device: str, data_dir: Path, navigation: str = ""):
     """The sample vehicle file with the scenario's three beacons, its schedule (own slot 3) and depth from the socket."""
     text = f"""base = "{SAMPLE}"
 [modem]
@@ -47,6 +48,7 @@ own_slot = 3
 [navigation]
 depth_source = "socket"
 depth_m = {CONFIG_DEPTH_M}
+{navigation}
 [paths]
 state_dir = "{tmp_path / 'state'}"
 log_dir = "{tmp_path / 'log'}"
@@ -164,3 +166,26 @@ def test_the_navigation_socket_streams_estimates_takes_depth_and_velocity_and_su
         finally:
             client.close()
             daemon.stop()
+
+
+def test_a_configured_start_position_initialises_the_filter_before_any_fix(tmp_path, data_dir, caplog):
+    caplog.set_level(logging.INFO, logger="vo.onboard")
+    with running("daemon_nav.toml", speed=SPEED, perfect_channel=True) as sim:
+        config = _config(tmp_path, sim.port_map()["vehicle"]["link"], data_dir,
+                         "initial_position = [4.0, -3.0]\ninitial_sigma_m = 5.0")
+        daemon = DaemonThread(config)
+        client = NavClient(config.paths.socket)
+        try:
+            first = client.until(_is_nav)
+            # The first range is fused into the started filter: no least-squares fix was needed.
+            assert first["outcome"] == "accepted" and math.hypot(first["x_m"], first["y_m"]) < 10.0
+            health = query_status(config.paths.status_socket)
+            assert health["navigation_counters"]["fixes"] == 0 and health["daemon"]["nav_unused"] == 0
+        finally:
+            client.close()
+            daemon.stop()
+    started = [r for r in caplog.records if getattr(r, "event", "") == "nav_initialised"]
+    assert len(started) == 1 and (started[0].x_m, started[0].y_m, started[0].sigma_m) == (4.0, -3.0, 5.0)
+    # The start is in the log: a replay starts there too and navigates to the same positions.
+    replay = replay_log(next(config.paths.log_dir.glob("*.volog")))
+    assert replay.navs_compared == len(replay.navs) >= 1 and replay.max_position_difference_m < 1e-9

@@ -65,7 +65,7 @@ class OnboardDaemon:
         self.config, self.clock = config, clock
         self.counters = {name: 0 for name in (
             "receptions", "beacon_pings", "owtt_unsynced", "owtt_refused", "ranges_out", "fallbacks", "nav_updates",
-            "nav_gated", "commands", "commands_accepted", "commands_rejected", "acks_sent", "acks_failed",
+            "nav_gated", "nav_unused", "commands", "commands_accepted", "commands_rejected", "acks_sent", "acks_failed",
             "status_sent", "status_failed", "handler_errors", "socket_messages", "socket_bad_depths", "record_errors",
             "velocities_in", "velocities_refused")}
         self.refusals: dict[str, int] = {}
@@ -167,8 +167,23 @@ class OnboardDaemon:
             log_event(log, logging.INFO, "link_" + type(event).__name__.lower(), type(event).__name__.lower(), detail=repr(event))
             if isinstance(event, Ready) and self.next_status_utc_s is None and self.mission_time() is not None:
                 self.next_status_utc_s = self.mission_time() + self.config.navigation.status_interval_s
+            if isinstance(event, Ready):
+                self._start_from_initial_position()
         else:
             self._record("event", what="modem", kind=type(event).__name__, detail=repr(event))
+
+    def _start_from_initial_position(self) -> None:
+        """A configured start position (a GPS fix before the dive) initialises the filter once mission time is known,
+        instead of waiting for three beacons. It is recorded, so that a log replay starts from it too."""
+        cfg = self.config.navigation
+        now = self.mission_time()
+        if cfg.initial_position_m is None or self.nav.initialised or now is None:
+            return
+        x_m, y_m = cfg.initial_position_m
+        self.nav.initialize(now, x_m, y_m, cfg.initial_sigma_m)
+        self._record("event", what="nav_initialised", t_s=now, x_m=x_m, y_m=y_m, sigma_m=cfg.initial_sigma_m)
+        log_event(log, logging.INFO, "nav_initialised", "navigation started from the configured position", x_m=x_m,
+                  y_m=y_m, sigma_m=cfg.initial_sigma_m)
 
     def _on_reception(self, rx: Reception) -> None:
         self.counters["receptions"] += 1
@@ -248,7 +263,9 @@ class OnboardDaemon:
         accepted = self.nav.update_range(inputs["toa_utc_s"], (inputs["x"], inputs["y"]), record.range_m, sigma,
                                          beacon_id=inputs["beacon"])
         outcome = self.nav.last_update.outcome if self.nav.last_update else "invalid"
-        self.counters["nav_updates" if accepted else "nav_gated"] += 1
+        # Used (fused or part of a fix), refused by the gate, or not used for another reason (waiting for the
+        # first fix, stale, invalid): navigation_counters in the health report break the last down.
+        self.counters["nav_updates" if accepted else "nav_gated" if outcome == "gated" else "nav_unused"] += 1
         estimate = self.nav.estimate(inputs["toa_utc_s"]) if self.nav.initialised else None
         fields = {"request": record.sequence, "beacon": inputs["beacon"], "t_s": inputs["toa_utc_s"],
                   "tx_utc_s": inputs["tx_utc_s"], "owtt_s": record.owtt_s, "range_m": record.range_m,

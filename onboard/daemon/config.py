@@ -85,7 +85,8 @@ class NavigationConfig:
     depth_source: str = "fixed"  # "fixed": depth_m below; "socket": {"depth_m": ...} lines on the navigation socket
     depth_m: float = 50.0
     status_interval_s: float = 60.0  # VehicleStatus through the modem, in modem (mission) time
-    initial_position_m: tuple | None = None  # (x, y); None: from the first ranges
+    initial_position_m: tuple | None = None  # (x, y) m east and north of the camp; None: from the first ranges
+    initial_sigma_m: float = 10.0  # 1-sigma per axis of initial_position_m
     process_noise_mps2: float = 0.01
     gate_chi2: float = 9.0
     # "socket": {"vx_mps", "vy_mps"[, "sigma_mps"][, "t_s"]} lines from the vehicle's dead reckoning (DVL/INS)
@@ -314,7 +315,7 @@ def _beacons(path: Path, raw) -> tuple:
 
 
 def _navigation(r: _Reader) -> NavigationConfig:
-    r.unknown({"depth_source", "depth_m", "status_interval_s", "initial_position", "process_noise_mps2", "gate_chi2",
+    r.unknown({"depth_source", "depth_m", "status_interval_s", "initial_position", "initial_sigma_m", "process_noise_mps2", "gate_chi2",
                "velocity_source", "velocity_sigma_mps", "velocity_max_skew_s"})
     initial = r.get("initial_position", list, None)
     if initial is not None and (len(initial) != 2 or not all(isinstance(v, (int, float)) for v in initial)):
@@ -324,6 +325,7 @@ def _navigation(r: _Reader) -> NavigationConfig:
         depth_m=r.get("depth_m", float, 50.0, lambda v: v >= 0, "must be >= 0 m"),
         status_interval_s=r.get("status_interval_s", float, 60.0, _positive, "must be > 0 s"),
         initial_position_m=tuple(float(v) for v in initial) if initial is not None else None,
+        initial_sigma_m=r.get("initial_sigma_m", float, 10.0, _positive, "must be > 0 m"),
         process_noise_mps2=r.get("process_noise_mps2", float, 0.01, _positive, "must be > 0"),
         gate_chi2=r.get("gate_chi2", float, 9.0, _positive, "must be > 0"),
         velocity_source=r.get("velocity_source", str, "socket", lambda v: v in VELOCITY_SOURCES,

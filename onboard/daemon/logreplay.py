@@ -111,6 +111,9 @@ def replay_log(path: str | Path, vo_dir: Path | None = None, sound_speed_mps: fl
             if record.kind == "environment" and record.data.get("changed"):
                 state = record.data["state"]
                 result.environment_changes += 1
+            elif record.kind == "event" and record.data.get("what") == "nav_initialised":
+                e = record.data
+                navigator.initialize(e["t_s"], e["x_m"], e["y_m"], e["sigma_m"])
             elif record.kind == "velocity":
                 v = record.data
                 navigator.update_velocity(v["t_s"], v["vx_mps"], v["vy_mps"], v["sigma_mps"])
