@@ -37,7 +37,8 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
+
+from .chisquare import chi2_quantile
 
 __all__ = ["NavigatorConfig", "NavEstimate", "NavCounters", "RangeUpdate", "Navigator", "NavigationError",
            "horizontal_from_slant"]
@@ -284,7 +285,7 @@ class Navigator:
             # Reset only if the fix really disagrees with the filter; otherwise the gated ranges were the outliers.
             difference = fix.x - x[:2]
             d2 = float(difference @ np.linalg.solve(P[:2, :2] + fix.covariance, difference))
-            if d2 <= chi2.ppf(1 - self.config.fix_p_value, 2):
+            if d2 <= chi2_quantile(1 - self.config.fix_p_value, 2):
                 return False
             self.counters.resets += 1
         self.counters.fixes += 1
@@ -338,7 +339,7 @@ class Navigator:
         covariance = np.linalg.inv((J.T * weight) @ J)
         cost = float(np.sum(weight * residual**2))
         dof = len(ranges) - 2
-        if cost > chi2.ppf(1 - self.config.fix_p_value, dof):
+        if cost > chi2_quantile(1 - self.config.fix_p_value, dof):
             return None
         if math.sqrt(covariance[0, 0] + covariance[1, 1]) > self.config.max_fix_sigma_m:
             return None
