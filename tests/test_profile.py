@@ -48,3 +48,64 @@ def test_harmonic_mean_is_exact_for_a_linear_profile():
     expected = 100.0 / (100.0 * np.log(1500.0 / 1400.0) / 100.0)
     assert harmonic_mean_speed(z, c, 0.0, 100.0) == pytest.approx(expected, rel=1e-12)
     assert harmonic_mean_speed(z, c, 30.0, 30.0) == pytest.approx(1430.0)
+
+
+# The spline and PCHIP are onboard's own (onboard/acoustics/_cubic.py: the daemon imports no SciPy); they must give
+# SciPy's numbers. On x86-64 with SciPy 1.17 they agree to the bit; 1e-12 relative leaves room for another LAPACK.
+def _scipy_interpolant(method, z, c):
+    from scipy.interpolate import PchipInterpolator
+
+    return PchipInterpolator(z, c) if method == "pchip" else CubicSpline(z, c, bc_type="not-a-knot")
+
+
+def _assert_like_scipy(method, z, c, zq):
+    ours = SoundSpeedProfile(z, c).evaluate(zq, method)
+    expected = _scipy_interpolant(method, z, c)(zq)
+    assert np.max(np.abs(ours - expected) / np.maximum(np.abs(expected), 1.0)) <= 1e-12
+
+
+@pytest.mark.parametrize("method", ["spline", "pchip"])
+def test_interpolants_are_scipys_on_the_icex20_profiles(method, data_dir):
+    from topside.replay import icex20_oceans
+
+    for ocean in icex20_oceans(data_dir).values():
+        z, c = ocean.profile.depth_m, ocean.profile.c_mps
+        grid = np.arange(0.0, z[-1], 1.0)  # the tracer's 1 m grid, down to the last level
+        _assert_like_scipy(method, z, c, np.concatenate([grid, z, [z[-1]]]))
+
+
+@pytest.mark.parametrize("method", ["spline", "pchip"])
+@pytest.mark.parametrize("levels", [2, 3, 4, 5, 8, 39])
+def test_interpolants_are_scipys_on_random_profiles(method, levels):
+    rng = np.random.default_rng(levels)
+    for trial in range(40):
+        # Spacing over five decades (the spline's elimination then swaps rows), speeds smooth, noisy or with
+        # repeated values (PCHIP's flat and turning cases).
+        z = np.cumsum(10.0 ** rng.uniform(-2.0, 3.0, levels))
+        c = 1440.0 + np.cumsum(rng.normal(0.0, 3.0, levels))
+        if trial % 3 == 1:
+            c = np.round(c, 0)
+        elif trial % 3 == 2:
+            c = 1440.0 + rng.normal(0.0, 5.0, levels)
+        zq = np.concatenate([z, rng.uniform(z[0], z[-1], 300)])
+        _assert_like_scipy(method, z, c, zq)
+
+
+def test_tridiagonal_solver_is_lapacks_with_row_interchanges():
+    from scipy.linalg import solve_banded
+
+    from onboard.acoustics._cubic import _solve_tridiagonal
+
+    rng = np.random.default_rng(3)
+
+    def entries(size):  # magnitudes 0.5..2 with random signs: about every other row needs an interchange
+        return rng.uniform(0.5, 2.0, size) * rng.choice([-1.0, 1.0], size)
+
+    for n in (2, 3, 4, 7, 30):
+        for _ in range(50):
+            lower, diagonal, upper, b = entries(n - 1), entries(n), entries(n - 1), entries(n)
+            banded = np.zeros((3, n))
+            banded[0, 1:], banded[1], banded[2, :-1] = upper, diagonal, lower
+            expected = solve_banded((1, 1), banded, b)
+            ours = _solve_tridiagonal(lower, diagonal, upper, b)
+            assert np.max(np.abs(ours - expected)) <= 1e-10 * max(1.0, np.max(np.abs(expected)))

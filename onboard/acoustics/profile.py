@@ -19,6 +19,7 @@ from typing import Literal
 import numpy as np
 
 from ._checks import number
+from ._cubic import hermite_evaluate, not_a_knot_slopes, pchip_slopes
 from .errors import ProfileError
 
 Interpolation = Literal["linear", "pchip", "spline"]
@@ -67,10 +68,9 @@ class SoundSpeedProfile:
         if method == "linear":
             inside = np.interp(z, zn, cn)
         elif method in ("pchip", "spline"):
-            from scipy.interpolate import CubicSpline, PchipInterpolator
-
-            interpolant = PchipInterpolator(zn, cn) if method == "pchip" else CubicSpline(zn, cn, bc_type="not-a-knot")
-            inside = interpolant(np.clip(z, zn[0], zn[-1]))
+            # SciPy's PchipInterpolator and not-a-knot CubicSpline to the bit, without importing SciPy (_cubic.py).
+            slopes = pchip_slopes(zn, cn) if method == "pchip" else not_a_knot_slopes(zn, cn)
+            inside = hermite_evaluate(zn, cn, slopes, np.clip(z, zn[0], zn[-1]).ravel()).reshape(z.shape)
         else:
             raise ProfileError(f"{self.name}: unknown interpolation {method!r}; choose one of {INTERPOLATIONS}")
         tail_gradient = (cn[-1] - cn[-2]) / (zn[-1] - zn[-2])
