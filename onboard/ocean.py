@@ -344,6 +344,6 @@ class RayTableCache:
             self._tables.clear()
 
 
-#: The process's ray tables: an ICEX20 table is 18 MiB, the default budget (96 MiB) holds five. Set
-#: `ray_tables.max_bytes` to change it; the newest table always stays.
+#: The process's ray tables: an ICEX20 table is 10-11 MiB (3600 rays; mirrored rays share their rows), the default
+#: budget (96 MiB) holds eight. Set `ray_tables.max_bytes` to change it; the newest table always stays.
 ray_tables = RayTableCache()

@@ -194,6 +194,24 @@ def test_ray_table_arrivals_equal_those_of_tracing_every_ray(source_m, ranges_m,
         assert np.array_equal(getattr(table, name), getattr(exhaustive, name)), name
 
 
+def test_rays_of_equal_ray_parameter_share_their_rows_and_each_has_the_rows_it_would_have_alone():
+    """A symmetric fan's mirrored rays have the same ray parameter, so the same half-cycle: the table keeps it
+    once (about 60 % of the memory). Every ray's block must be exactly what tabulating that ray alone gives."""
+    from onboard.acoustics import _kernels as K
+
+    ocean = VirtualOcean.from_profile(DUCT, 2680.0)
+    table = ocean.ray_table(30.0, dataclasses.replace(CHECK_TRACE, num_rays=1200))
+    offsets, counts = table.rays[:, K.RAY_OFFSET].astype(int), table.rays[:, K.RAY_ROWS].astype(int)
+    assert table.rows.shape[0] < 0.75 * counts.sum()
+    assert len(set(offsets[counts > 0])) < np.count_nonzero(counts)
+    source_index = int(np.searchsorted(table.node_depth_m, 30.0))
+    for k in np.flatnonzero(counts):
+        alone, scratch = np.empty((counts[k], K.NUM_COLS)), np.zeros((1, K.NUM_RAY))
+        rows, _, _ = K.build_half_cycle(table.node_depth_m, table.node_c_mps, source_index, table.rays[k, K.RAY_P],
+                                        alone, scratch, 0)
+        assert rows == counts[k] and np.array_equal(table.rows[offsets[k]:offsets[k] + rows], alone), k
+
+
 def test_ray_tables_are_shared_by_equal_profiles_and_bounded():
     cache = RayTableCache(max_bytes=1)  # room for the newest table only
     ocean = VirtualOcean.from_profile(DUCT, 2680.0)

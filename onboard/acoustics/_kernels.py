@@ -16,6 +16,7 @@ Storage. A half-cycle's table keeps only the cumulative columns (range, time, ar
 Each row's depth, sound speed and sin|theta| are those of a medium node, or of the turning point, and are
 recomputed from the nodes with the expressions that built the row (`_row_zc`, `_row_sine`), so nothing is lost
 and a launch fan's tables take 4/7 of the memory. The per-ray constants (RAY_* slots) say which node row r is.
+Rays of the same ray parameter (a symmetric fan's mirrored up- and down-going rays) share one half-cycle's rows.
 
 Two ways to the same arrivals. `trace_arrivals` builds each ray's half-cycle on the fly (nothing kept).
 `build_ray_tables` keeps every half-cycle of a source depth's launch fan, and `arrivals_from_tables` then only
@@ -475,25 +476,54 @@ def _ray_setup(z, c, source_index, theta0, bottom_c, bottom_atten, bottom_densit
 
 
 @njit(cache=True, nogil=True)
+def _first_with_same_p(p):
+    """owner[i]: the lowest index j with p[j] == p[i] exactly (i itself when no earlier ray has its p)."""
+    n = p.size
+    order = np.argsort(p, kind="mergesort")  # stable: the first of a run of equal p is its lowest index
+    owner = np.empty(n, dtype=np.int64)
+    start = 0
+    while start < n:
+        end = start + 1
+        while end < n and p[order[end]] == p[order[start]]:
+            end += 1
+        for m in range(start, end):
+            owner[order[m]] = order[start]
+        start = end
+    return owner
+
+
+@njit(cache=True, nogil=True)
 def build_ray_tables(z, c, source_index, angles_rad, bottom_c, bottom_atten, bottom_density_ratio):
     """Every ray of the fan tabulated once: (rows, rays). `rows` stacks the half-cycles (NUM_COLS columns);
-    rays[i] holds ray i's constants, its first row (RAY_OFFSET) and row count (RAY_ROWS, 0: the ray goes nowhere)."""
+    rays[i] holds ray i's constants, its first row (RAY_OFFSET) and row count (RAY_ROWS, 0: the ray goes nowhere).
+
+    A half-cycle depends on the ray parameter p alone, and the rays launched up and down at mirrored angles of a
+    symmetric fan have the same p: rays whose p is equal to the bit share one block of rows (RAY_OFFSET points to
+    it), which keeps an ICEX20 fan's table at about 60 % of the size with every number unchanged."""
     n_rays = angles_rad.size
-    counts = np.empty(n_rays, dtype=np.int64)
+    p = np.empty(n_rays)
     for i in range(n_rays):
-        counts[i] = half_cycle_rows(z, c, source_index, math.cos(angles_rad[i]) / c[source_index])
-    rows_all = np.empty((counts.sum(), NUM_COLS))
+        p[i] = math.cos(angles_rad[i]) / c[source_index]  # as _ray_setup computes it
+    owner = _first_with_same_p(p)
+    counts = np.zeros(n_rays, dtype=np.int64)
+    offsets = np.zeros(n_rays, dtype=np.int64)
+    total = 0
+    for i in range(n_rays):
+        if owner[i] == i:
+            counts[i] = half_cycle_rows(z, c, source_index, p[i])
+            offsets[i] = total
+            total += counts[i]
+    rows_all = np.empty((total, NUM_COLS))
     rays = np.zeros((n_rays, NUM_RAY))
     c_min = c.min()
-    offset = 0
     for i in range(n_rays):
+        k = owner[i]  # k <= i: its block is allocated; a ray sharing it writes the same values into it again
         rows, useful = _ray_setup(z, c, source_index, angles_rad[i], bottom_c, bottom_atten, bottom_density_ratio,
-                                  c_min, rows_all[offset : offset + counts[i]], rays, i)
-        if rows != counts[i]:
+                                  c_min, rows_all[offsets[k] : offsets[k] + counts[k]], rays, i)
+        if rows != counts[k]:
             raise RuntimeError("half_cycle_rows disagrees with build_half_cycle")
-        rays[i, RAY_OFFSET] = offset
+        rays[i, RAY_OFFSET] = offsets[k]
         rays[i, RAY_ROWS] = rows if useful else 0
-        offset += counts[i]
     return rows_all, rays
 
 
