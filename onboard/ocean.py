@@ -330,6 +330,15 @@ class RayTableCache:
         while len(self._tables) > 1 and sum(t.nbytes for t in self._tables.values()) > self.max_bytes:
             self._tables.popitem(last=False)
 
+    def discard_other_profiles(self, profile_hash: str) -> int:
+        """Drop the tables of every profile but `profile_hash`; returns how many went. For a process that has
+        switched to a new ocean: the old tables would otherwise stay resident until the byte budget pushes them out."""
+        with self._lock:
+            stale = [key for key in self._tables if key[0] != profile_hash]
+            for key in stale:
+                del self._tables[key]
+        return len(stale)
+
     @property
     def nbytes(self) -> int:
         with self._lock:

@@ -16,6 +16,7 @@ from codec.messages import load_project_messages
 from onboard.daemon import ModemSession, Priority, Reception, SerialLink, SessionConfig, TxWindow
 from onboard.daemon.app import OnboardDaemon
 from onboard.daemon.config import load_config
+from onboard.ocean import ray_tables
 
 from hil import running
 
@@ -129,9 +130,14 @@ def test_an_update_is_applied_persisted_and_acked_and_every_rejection_says_why(t
         topside = Topside(sim.port_map()["camp"]["link"])
         try:
             topside.poll(1.0)  # handshakes
+            old_profile = daemon.daemon.ocean.profile_hash
+            daemon.daemon.ocean.ray_table(30.0)  # a table of the initial ocean, as a north ping would build
             topside.send("EnvironmentUpdate", _update(1, FIELD, sim.now()))
             ack = topside.wait_ack(1)
             assert ack["result"] == "ACCEPTED"
+            # The switch freed the old ocean's tables: nothing is left to discard.
+            assert daemon.daemon.ocean.profile_hash != old_profile
+            assert ray_tables.discard_other_profiles(daemon.daemon.ocean.profile_hash) == 0
             state = daemon.daemon.keeper.state
             assert state.sequence == 1 and state.weights == tuple(FIELD)
             assert daemon.daemon.ocean.weights.tolist() == FIELD

@@ -226,6 +226,17 @@ def test_ray_tables_are_shared_by_equal_profiles_and_bounded():
     assert ocean.ray_table(30.0, config) is ocean.ray_table(30.0, config)  # the process-wide cache
 
 
+def test_a_switch_of_ocean_can_drop_the_old_profiles_tables():
+    cache = RayTableCache()
+    config = TraceConfig(num_rays=100)
+    old, new = VirtualOcean.from_profile(DUCT, 2680.0), VirtualOcean.from_profile(DUCT, 2000.0)
+    for depth in (20.0, 30.0):
+        cache.get(old, depth, config)
+    kept = cache.get(new, 30.0, config)
+    assert len(cache) == 3 and cache.discard_other_profiles(new.profile_hash) == 2
+    assert len(cache) == 1 and cache.get(new, 30.0, config) is kept and cache.builds == 3
+
+
 def test_every_kernel_is_cached_and_releases_the_gil():
     from numba.core.registry import CPUDispatcher
 

@@ -29,7 +29,7 @@ from codec.bits import Authenticator, Codec
 from codec.messages import load_project_messages
 
 from ..acoustics.errors import AcousticsError
-from ..ocean import VirtualOcean
+from ..ocean import VirtualOcean, ray_tables
 from .config import DaemonConfig
 from .events import Connected, Disconnected, MalformedLine, RawLine, Ready, Reception, SendDone, SendFailed, UndecodableFrame, UnknownSentence
 from .jsonlog import log_event
@@ -277,6 +277,9 @@ class OnboardDaemon:
         self.counters["commands_accepted" if decision.accepted else "commands_rejected"] += 1
         if decision.changed:
             self.ocean = self._ocean_for(decision.state)
+            # The old ocean's tables (one per beacon depth, about 11 MiB each for ICEX20) are of no more use: free them
+            # now rather than when the cache's budget fills. A range of the old ocean still in flight rebuilds its own.
+            ray_tables.discard_other_profiles(self.ocean.profile_hash)
         dest = self.config.modem.topside_id if dest is None else dest
         self._send_ack(dest, self.codec.encode("Ack", decision.ack_values), attempt=1)
         fields = {"t_s": self.mission_time(), "command": decision.message_name, "result": decision.result,
