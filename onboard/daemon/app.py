@@ -130,7 +130,11 @@ class OnboardDaemon:
 
     def _ocean_for(self, state: EnvironmentState) -> VirtualOcean:
         env = self.config.environment
-        return ocean_of(state, self.eof_sets[state.eof_set_id], env.bottom_depth_m, env.interpolation)
+        ocean = ocean_of(state, self.eof_sets[state.eof_set_id], env.bottom_depth_m, env.interpolation)
+        # Its medium now, not inside the first OWTT's budget: the first one made also loads numba's cached kernels
+        # and typing machinery (about 0.3 s); later ones take a millisecond.
+        ocean.medium
+        return ocean
 
     # -- time
 
