@@ -1,13 +1,18 @@
 """Benchmark the vehicle daemon as a process on hwsim's vehicle pty (the demo network, baseline profile).
 
 Prints:
-- cold start with a warm numba cache: process start -> "daemon started" (config, VO files, state) and -> modem Ready;
+- cold start with a warm numba cache: process start -> "daemon started" (config, VO files, state, the ocean's
+  medium) and -> modem Ready;
 - OWTT-in to range-out latency through the serial path: the $CACST line that closes a beacon's reception (as the
   daemon's log recorded it coming in) -> the range record, median and p99;
 - the ranger's own per-OWTT latency (warm, cached ray tables), median and p99;
-- the daemon's resident memory (VmHWM, peak) at the end.
+- the daemon's resident memory: after its imports alone (a separate process importing what `vo onboard` imports),
+  at "daemon started" (the ray tables come with the first OWTTs), and at the end: the peak (VmHWM), the split of
+  what is resident then into anonymous memory and file-backed pages (shared libraries, chiefly llvmlite's: how many
+  of those count depends on the kernel, so compare the anonymous part across machines), and the SciPy subpackages
+  the daemon has mapped (numba's BLAS probe loads scipy.linalg when SciPy is installed).
 
-Usage: .venv/bin/python bench/bench_daemon.py [--minutes 6] [--speed 10]
+Usage: .venv/bin/vo warmup; .venv/bin/python bench/bench_daemon.py [--minutes 6] [--speed 10]
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -29,8 +35,43 @@ sys.path.insert(0, str(ROOT))
 import vodemo  # noqa: E402  (the demo's helpers: the vehicle file for a run, the network's schedule)
 
 
+# The daemon must reach modem Ready within this (wall clock); otherwise the run is void, not a hang.
+READY_TIMEOUT_S = 120.0
+# What `vo onboard` imports before it starts the daemon (vocli._cmd_onboard), measured in a process of its own.
+_IMPORTS_ONLY = """
+import sys, vocli
+import onboard.daemon.app, onboard.daemon.config, onboard.daemon.jsonlog
+status = dict(line.split(":", 1) for line in open("/proc/self/status"))
+# numba imports the scipy package itself to check its version (scipy.version, private modules): not counted.
+scipy = sorted(m for m in sys.modules if m.count(".") == 1 and m.startswith("scipy.") and m[6] != "_"
+               and m != "scipy.version")
+print(int(status["VmRSS"].split()[0]), ",".join(scipy))
+"""
+
+
 def _vo(*args):
     return [sys.executable, "-m", "vocli", *map(str, args)]
+
+
+def _status_kb(pid: int) -> dict[str, int]:
+    """The kB figures of /proc/PID/status (VmRSS, VmHWM, RssAnon, RssFile, ...)."""
+    lines = Path(f"/proc/{pid}/status").read_text().splitlines()
+    return {k: int(v.split()[0]) for k, v in (line.split(":", 1) for line in lines) if v.strip().endswith("kB")}
+
+
+def _scipy_mapped(pid: int) -> str:
+    """The SciPy subpackages whose extension modules the process has mapped (numba probes scipy.linalg for BLAS)."""
+    parts = {Path(line.split()[-1]).parts for line in Path(f"/proc/{pid}/maps").read_text().splitlines()
+             if "/scipy/" in line}
+    names = {p[p.index("scipy") + 1] for p in parts if "scipy" in p[:-1] and p.index("scipy") + 2 < len(p)}
+    return ",".join(sorted(n for n in names if not n.startswith((".", "_")))) or "none"
+
+
+def _imports_rss() -> tuple[float, str]:
+    """RSS (MB) of a process that has done the daemon's imports, and the public SciPy modules they loaded."""
+    out = subprocess.run([sys.executable, "-c", _IMPORTS_ONLY], cwd=ROOT, capture_output=True, text=True,
+                         check=True).stdout.split()
+    return int(out[0]) / 1024, out[1] if len(out) > 1 else ""
 
 
 def main() -> int:
@@ -38,6 +79,7 @@ def main() -> int:
     parser.add_argument("--minutes", type=float, default=6.0, help="simulated minutes")
     parser.add_argument("--speed", type=float, default=10.0)
     args = parser.parse_args()
+    imports_mb, imports_scipy = _imports_rss()
     run = Path(tempfile.mkdtemp(prefix="vo-bench-daemon-"))
     hwsim = daemon = None
     try:
@@ -55,16 +97,26 @@ def main() -> int:
         daemon = subprocess.Popen(_vo("onboard", "--config", config), cwd=ROOT, stdout=subprocess.DEVNULL,
                                   stderr=subprocess.PIPE, text=True)
         start_s = ready_s = None
+        watchdog = threading.Timer(READY_TIMEOUT_S, daemon.kill)  # its stderr then ends, and so does the loop
+        watchdog.start()
         for line in daemon.stderr:
             event = json.loads(line).get("event") if line.startswith("{") else None
             if event == "start" and start_s is None:
                 start_s = time.monotonic() - started
+                started_kb = _status_kb(daemon.pid)["VmRSS"]
             if event == "link_ready":
                 ready_s = time.monotonic() - started
                 break
+        watchdog.cancel()
+        if ready_s is None or start_s is None:
+            print(f"bench_daemon: the daemon did not start and reach modem Ready within {READY_TIMEOUT_S:.0f} s;"
+                  f" its log and hwsim's are kept in {run} (a cold numba cache? run `vo warmup` first)", file=sys.stderr)
+            return 1
+        # Keep reading its log, or a full pipe would block the daemon's loop in a long run.
+        threading.Thread(target=lambda: [None for _ in daemon.stderr], daemon=True).start()
         hwsim.wait()
-        status = Path(f"/proc/{daemon.pid}/status").read_text()
-        peak_kb = int(next(line.split()[1] for line in status.splitlines() if line.startswith("VmHWM")))
+        status = _status_kb(daemon.pid)
+        scipy_at_end = _scipy_mapped(daemon.pid)
         daemon.terminate()
         daemon.wait(10)
         log = sorted((run / "log").glob("*.volog"))[-1]
@@ -91,7 +143,12 @@ def main() -> int:
     print(f"daemon cold start (warm numba cache): started {start_s:.2f} s, modem ready {ready_s:.2f} s")
     print(f"OWTT in ($CACST line) -> range out, {len(serial)} ranges: median {ms(serial, 50):.1f} ms, p99 {ms(serial, 99):.1f} ms")
     print(f"ranger per OWTT (warm ray tables): median {ms(ranger, 50):.2f} ms, p99 {ms(ranger, 99):.2f} ms")
-    print(f"daemon peak RSS: {peak_kb / 1024:.0f} MB")
+    print(f"daemon RSS after its imports alone: {imports_mb:.0f} MB"
+          f" (SciPy subpackages: {imports_scipy or 'none'}); at 'daemon started' (VO files, medium):"
+          f" {started_kb / 1024:.0f} MB")
+    print(f"daemon peak RSS: {status['VmHWM'] / 1024:.0f} MB (at the end {status['VmRSS'] / 1024:.0f} MB:"
+          f" anonymous {status['RssAnon'] / 1024:.0f} MB, file-backed {status['RssFile'] / 1024:.0f} MB;"
+          f" SciPy subpackages mapped: {scipy_at_end})")
     return 0
 
 
