@@ -119,12 +119,19 @@ def _cmd_warmup(args) -> int:
     bellhop = TraceConfig.bellhop_compatible(num_rays=20)
     estimate_group_velocity(medium, 30.0, 30.0, 1000.0, 0.7, GroupVelocityConfig(trace=bellhop))
     trace_arrivals_batch(medium, 30.0, [([900.0], [30.0]), ([1000.0], [40.0])], bellhop)
-    # The topside TDA's thesis-mode tracer (its own kernels, a port of the published MATLAB march).
-    from topside.tda.tracing import euler_paths, euler_timefronts, spline_tables
+    # The topside TDA's thesis-mode tracer (its own kernels, a port of the published MATLAB march), where the
+    # topside extra is installed (a vehicle's install has no SciPy).
+    try:
+        from topside.tda.tracing import euler_paths, euler_timefronts, spline_tables
 
-    tables = spline_tables(np.linspace(1440.0, 1460.0, 8), 1.0)
-    euler_timefronts(tables, 3.0, [-5.0, 5.0], [0.001], 0.1, 50, 7.0)
-    euler_paths(tables, 0, 3.0, [-5.0, 5.0], 0.1, 50, 7.0)
+        tables = spline_tables(np.linspace(1440.0, 1460.0, 8), 1.0)
+        euler_timefronts(tables, 3.0, [-5.0, 5.0], [0.001], 0.1, 50, 7.0)
+        euler_paths(tables, 0, 3.0, [-5.0, 5.0], 0.1, 50, 7.0)
+    except ModuleNotFoundError as exc:
+        if _EXTRAS.get((exc.name or "").split(".")[0]) != "topside":
+            raise
+        print(f"numba kernels of onboard compiled and cached (the topside TDA's skipped: no {exc.name})")
+        return 0
     print("numba kernels compiled and cached")
     return 0
 
@@ -718,11 +725,23 @@ def _is_project_error(exc: BaseException) -> bool:
     return any(type(exc).__module__.split(".")[0] == package for package in _PROJECT_PACKAGES)
 
 
+# Libraries outside the vehicle's install (pyproject.toml), and the extra that brings each.
+_EXTRAS = {"scipy": "topside", "prompt_toolkit": "topside", "gsw": "topside", "matplotlib": "plot", "dask": "scale",
+           "distributed": "scale"}
+
+
 def main(argv=None) -> int:
     argv = _joined_list_values(list(sys.argv[1:] if argv is None else argv))
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
+    except ModuleNotFoundError as exc:
+        extra = _EXTRAS.get((exc.name or "").split(".")[0])
+        if extra is None:
+            raise
+        print(f"vo {args.command}: error: it needs {exc.name}, which this install lacks:"
+              f" pip install 'virtual-ocean[{extra}]'", file=sys.stderr)
+        return 2
     except Exception as exc:
         # A project error is the user's to fix: one line, exit status 2. Anything else is a bug: the traceback.
         if not _is_project_error(exc):

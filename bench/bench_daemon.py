@@ -12,7 +12,12 @@ Prints:
   of those count depends on the kernel, so compare the anonymous part across machines), and the SciPy subpackages
   the daemon has mapped (numba's BLAS probe loads scipy.linalg when SciPy is installed).
 
-Usage: .venv/bin/vo warmup; .venv/bin/python bench/bench_daemon.py [--minutes 6] [--speed 10]
+The daemon runs as the vehicle installs it (`pip install virtual-ocean`, no topside extra, so no SciPy): in a venv
+of its own, `--vehicle-venv` (default .venv-vehicle, created on first use with an editable install of this
+checkout, which shares the source and its numba cache). `--vehicle-venv ''` runs it in this interpreter instead
+(with SciPy installed beside it, numba's BLAS probe maps scipy.linalg: about 17 MB more).
+
+Usage: .venv/bin/vo warmup; .venv/bin/python bench/bench_daemon.py [--minutes 6] [--speed 10] [--vehicle-venv DIR]
 """
 
 from __future__ import annotations
@@ -49,8 +54,19 @@ print(int(status["VmRSS"].split()[0]), ",".join(scipy))
 """
 
 
-def _vo(*args):
-    return [sys.executable, "-m", "vocli", *map(str, args)]
+def _vo(*args, python: str = sys.executable):
+    return [python, "-m", "vocli", *map(str, args)]
+
+
+def _vehicle_python(venv: Path) -> str:
+    """The interpreter of a venv holding the vehicle's install of this checkout (created once, then reused)."""
+    python = venv / "bin" / "python"
+    if not python.exists():
+        print(f"bench_daemon: creating the vehicle install in {venv} (once)", file=sys.stderr)
+        subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+        subprocess.run([str(python), "-m", "pip", "install", "--quiet", "-e", str(ROOT)], check=True)
+    subprocess.run(_vo("warmup", python=str(python)), cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
+    return str(python)
 
 
 def _status_kb(pid: int) -> dict[str, int]:
@@ -67,9 +83,9 @@ def _scipy_mapped(pid: int) -> str:
     return ",".join(sorted(n for n in names if not n.startswith((".", "_")))) or "none"
 
 
-def _imports_rss() -> tuple[float, str]:
+def _imports_rss(python: str) -> tuple[float, str]:
     """RSS (MB) of a process that has done the daemon's imports, and the public SciPy modules they loaded."""
-    out = subprocess.run([sys.executable, "-c", _IMPORTS_ONLY], cwd=ROOT, capture_output=True, text=True,
+    out = subprocess.run([python, "-c", _IMPORTS_ONLY], cwd=ROOT, capture_output=True, text=True,
                          check=True).stdout.split()
     return int(out[0]) / 1024, out[1] if len(out) > 1 else ""
 
@@ -78,8 +94,11 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", type=float, default=6.0, help="simulated minutes")
     parser.add_argument("--speed", type=float, default=10.0)
+    parser.add_argument("--vehicle-venv", default=str(ROOT / ".venv-vehicle"),
+                        help="venv of the vehicle's install the daemon runs in ('' = this interpreter)")
     args = parser.parse_args()
-    imports_mb, imports_scipy = _imports_rss()
+    python = _vehicle_python(Path(args.vehicle_venv)) if args.vehicle_venv else sys.executable
+    imports_mb, imports_scipy = _imports_rss(python)
     run = Path(tempfile.mkdtemp(prefix="vo-bench-daemon-"))
     hwsim = daemon = None
     try:
@@ -94,7 +113,7 @@ def main() -> int:
         config = vodemo._vehicle_config(run, ports["nodes"]["vehicle"]["link"], ports["nodes"]["topside"]["modem_id"],
                                         network)
         started = time.monotonic()
-        daemon = subprocess.Popen(_vo("onboard", "--config", config), cwd=ROOT, stdout=subprocess.DEVNULL,
+        daemon = subprocess.Popen(_vo("onboard", "--config", config, python=python), cwd=ROOT, stdout=subprocess.DEVNULL,
                                   stderr=subprocess.PIPE, text=True)
         start_s = ready_s = None
         watchdog = threading.Timer(READY_TIMEOUT_S, daemon.kill)  # its stderr then ends, and so does the loop
@@ -140,6 +159,7 @@ def main() -> int:
             ranger.append(r["data"]["latency_s"])
     shutil.rmtree(run, ignore_errors=True)
     ms = lambda a, q: 1e3 * float(np.percentile(a, q))  # noqa: E731
+    print(f"the daemon ran in {python} ({'the vehicle install' if args.vehicle_venv else 'this interpreter'})")
     print(f"daemon cold start (warm numba cache): started {start_s:.2f} s, modem ready {ready_s:.2f} s")
     print(f"OWTT in ($CACST line) -> range out, {len(serial)} ranges: median {ms(serial, 50):.1f} ms, p99 {ms(serial, 99):.1f} ms")
     print(f"ranger per OWTT (warm ray tables): median {ms(ranger, 50):.2f} ms, p99 {ms(ranger, 99):.2f} ms")

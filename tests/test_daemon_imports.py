@@ -68,3 +68,16 @@ def test_the_daemon_starts_ranges_and_fixes_with_scipy_unimportable(tmp_path):
         import sys
         sys.modules["scipy"] = None
     """) + _DAEMON_WORK, tmp_path)
+
+
+def test_a_command_whose_extra_is_missing_says_which_extra_to_install(tmp_path):
+    # As on a vehicle's install (no topside extra): prompt_toolkit and SciPy cannot be imported.
+    script = ("import sys; sys.modules['prompt_toolkit'] = None; sys.modules['scipy'] = None; import vocli;"
+              " sys.exit(vocli.main(sys.argv[1:]))")
+    console = subprocess.run([sys.executable, "-c", script, "topside", "--script", "/dev/null"], cwd=ROOT,
+                             capture_output=True, text=True)
+    assert console.returncode == 2, console.stderr
+    assert "vo topside: error: it needs prompt_toolkit" in console.stderr
+    assert "pip install 'virtual-ocean[topside]'" in console.stderr and "Traceback" not in console.stderr
+    warmup = subprocess.run([sys.executable, "-c", script, "warmup"], cwd=ROOT, capture_output=True, text=True)
+    assert warmup.returncode == 0 and "the topside TDA's skipped" in warmup.stdout, warmup.stderr
