@@ -393,6 +393,7 @@ class Stress:
         give_up = daemon.started + args.max_wait
         verdict, ready_at, applied_logged = "unverified", None, False
         self.live = {"applied": set(), "verified": False}
+        self.status_ahead = None  # a status-socket state newer than the log's, until a logged command explains it
         while True:
             now = time.monotonic()
             # The daemon's log first: an Ack is heard a few tenths of a second after the line saying it was queued.
@@ -414,6 +415,10 @@ class Stress:
                     self._problem(f"round {round_number}: {event}: {record.get('msg')} {record.get('resume_problem') or ''}")
                 elif event == "environment_applied":
                     applied_logged = True
+                    if self.status_ahead is not None and State.from_json(record["state"]) == self.status_ahead:
+                        self.status_ahead = None  # the status was read just after this command: no mismatch
+                        figures.counts["status_checked"] -= 1
+                        figures.counts["status_skipped"] += 1
                     self.live["applied"].add(record["state"]["sequence"])
                     lag = [stamp - t for t in self.sent_at.values() if 0 <= stamp - t < 2.0]
                     if lag:
@@ -442,6 +447,10 @@ class Stress:
                 break
             if kill_at is not None and time.monotonic() >= kill_at:
                 break
+        if self.status_ahead is not None:
+            self._problem(f"round {round_number}: status socket said {self.status_ahead.short()}, the log line"
+                          f" {self.chain.short()}, and no command applied in between explains it")
+            self.status_ahead = None
         lived = time.monotonic() - daemon.started
         alive = daemon.process.poll() is None
         daemon.kill()
@@ -469,7 +478,9 @@ class Stress:
             return
         self.figures.counts["status_checked"] += 1
         if status != self.chain:
-            self._problem(f"status socket says {status.short()}, the log line {self.chain.short()}")
+            # A command may have been applied between our last read of the log and the query: then the log's
+            # environment_applied line for exactly that state follows (checked as the events come in).
+            self.status_ahead = status
 
     def on_disk(self):
         try:
@@ -542,7 +553,7 @@ def main() -> int:
     parser.add_argument("--keep", action="store_true", help="keep the work folder (logs, state, hwsim truth)")
     args = parser.parse_args()
     started = time.monotonic()
-    work = Path(tempfile.mkdtemp(prefix="stress-daemon-", dir=ROOT))
+    work = Path(tempfile.mkdtemp(prefix="vo-stress-daemon-"))
     stress = None
     try:
         stress = Stress(args, work)

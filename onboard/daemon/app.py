@@ -408,7 +408,7 @@ class OnboardDaemon:
             if self.nav.update_velocity(values["t_s"], values["vx_mps"], values["vy_mps"], values["sigma_mps"]):
                 self.counters["velocities_in"] += 1
                 return
-            problem = "out of time order"
+            problem = "out of time order (older than the previous velocity or than the filter)"
         self.counters["velocities_refused"] += 1
         log_event(log, logging.WARNING, "bad_velocity", "velocity line refused", reason=problem)
 
