@@ -34,9 +34,9 @@ from onboard.acoustics.raytrace import Medium
 from onboard.fielddata import default_data_dir, read_ctd_casts, read_modem_events, read_profile_csv
 
 from .autopilot import BeaconAutopilot
-from .deadreckoning import DeadReckoningSensor, DeadReckoningSpec, SocketLineSender
 from .channel import AcousticChannel, Multipath, band_noise_db
 from .clock import SimClock
+from .deadreckoning import DeadReckoningSensor, DeadReckoningSpec, SocketLineSender
 from .fading import LinkFading, Noise, stream
 from .modem import BROADCAST, MicroModem, Packet
 from .ptys import PtyPort

@@ -3,8 +3,9 @@
 The log holds every input the daemon ranged on (`owtt` records: beacon, position, depths, OWTT, the seed q-hat it
 used, the profile hash), every environment change (`environment` records) and every dead-reckoning velocity
 (`velocity` records), so a replay rebuilds the Virtual Ocean the vehicle held at each moment, runs the same `Ranger`
-(with a generous budget: a replay has time) and a fresh `Navigator` fed the same velocities, and compares with the `range` and `nav` records the daemon wrote. Ranges the daemon computed in
-time come out identical; those it had to give as budget fallbacks come out as the estimate it had no time for, and
+(with a generous budget: a replay has time) and a fresh `Navigator` fed the same velocities in the same order, and
+compares with the `range` and `nav` records the daemon wrote. Ranges the daemon computed in time come out identical,
+and so do the positions; ranges it had to give as budget fallbacks come out as the estimate it had no time for, and
 are counted apart. With `sound_speed_mps` the ranges are OWTT x that speed instead: what a vehicle without a Virtual
 Ocean would have navigated on.
 """

@@ -341,11 +341,12 @@ class Navigator:
         ranges = self._fresh(t_ref)
         if len(ranges) < self.config.min_fix_beacons:
             return False
+        dead_reckoning = self._fresh_velocity(t_ref)
         if self.initialised and not reset:
             x, P = self._propagated(t_ref)
             velocity, velocity_cov = x[2:], P[2:, 2:]
-        elif self._fresh_velocity(t_ref) is not None:  # dead reckoning does not diverge with the acoustics
-            velocity, velocity_cov = self._fresh_velocity(t_ref)
+        elif dead_reckoning is not None:  # dead reckoning does not diverge with the acoustics
+            velocity, velocity_cov = dead_reckoning
         else:  # nothing known, or a filter suspected of divergence: its velocity is not to be trusted either
             velocity, velocity_cov = np.zeros(2), np.eye(2) * self.config.speed_sigma_mps**2
         fix = self._best_fix(ranges, t_ref, velocity, velocity_cov)
@@ -362,7 +363,7 @@ class Navigator:
         self.counters.fixes += 1
         P0 = np.zeros((4, 4))
         P0[:2, :2] = fix.covariance
-        P0[2:, 2:] = velocity_cov if self._fresh_velocity(t_ref) is not None else np.eye(2) * self.config.speed_sigma_mps**2
+        P0[2:, 2:] = velocity_cov if dead_reckoning is not None else np.eye(2) * self.config.speed_sigma_mps**2
         self.x = np.array([fix.x[0], fix.x[1], velocity[0], velocity[1]])
         self.P = P0
         self.t_s = float(t_ref)
