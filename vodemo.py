@@ -352,7 +352,8 @@ def format_summary(s: dict) -> str:
         f" ({pe['n']} fixes)",
         f"  position error before the update (baseline profile): median {_fmt(pe['before_update']['median'])},"
         f" 95 % {_fmt(pe['before_update']['p95'])}",
-        f"  fixed 1440 m/s over the same window: median |range error| {_fmt(naive['median_abs_range_error_m'])},"
+        f"  fixed 1440 m/s over the same window{' (same dead reckoning)' if s['dead_reckoning'] else ''}:"
+        f" median |range error| {_fmt(naive['median_abs_range_error_m'])},"
         f" position 95 % {_fmt(naive['position_error_m_p95'])}",
     ]
     if ra["median"] is not None and naive["median_abs_range_error_m"]:
@@ -382,17 +383,23 @@ def plot(path: Path, truth: dict, daemon: dict, naive: dict, update_utc_s: float
             ax_track.annotate(node["name"], (node["x_m"], node["y_m"]), textcoords="offset points", xytext=(5, 5))
     ax_track.set(xlabel="east (m)", ylabel="north (m)", title="vehicle track", aspect="equal")
     ax_track.legend(loc="best")
+    plotted = []
     for source, colour, label in ((naive, "#E69F00", "range error, 1440 m/s"), (daemon, "#0072B2", "range error, Virtual Ocean")):
         rows = [r for r in source["rows"] if r["error_m"] is not None]
         ax_err.plot([(r["t_s"] - t0) / 60 for r in rows], [r["error_m"] for r in rows], ".", ms=4, color=colour, label=label)
-    if daemon["fixes"]:
-        f = np.array([(t, e) for t, e, *_ in daemon["fixes"]])
-        ax_err.plot((f[:, 0] - t0) / 60, f[:, 1], "-", lw=1, color="#CC79A7", label="position error, Virtual Ocean")
+        plotted += [r["error_m"] for r in rows]
+    for source, colour, label in ((naive, "#E69F00", "position error, 1440 m/s"), (daemon, "#CC79A7", "position error, Virtual Ocean")):
+        if source["fixes"]:
+            f = np.array([(t, e) for t, e, *_ in source["fixes"]])
+            ax_err.plot((f[:, 0] - t0) / 60, f[:, 1], "-", lw=1, color=colour, label=label)
+            plotted += list(f[:, 1])
     if update_utc_s is not None:
         ax_err.axvline((update_utc_s - t0) / 60, color="#555555", ls="--", label="update applied")
     ax_err.axhline(0, color="#999999", lw=0.5)
     ax_err.set(xlabel="simulated minutes", ylabel="error (m)", title="range and position errors against hwsim truth")
-    ax_err.set_ylim(-60, 60)
+    # Wide enough for nearly every point (a rare blunder may fall outside), never narrower than +-10 m.
+    limit = float(np.clip(1.2 * np.percentile(np.abs(plotted), 99), 10.0, 60.0)) if plotted else 60.0
+    ax_err.set_ylim(-limit, limit)
     ax_err.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
