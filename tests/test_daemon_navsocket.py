@@ -154,6 +154,12 @@ def test_the_navigation_socket_streams_estimates_takes_depth_and_velocity_and_su
             health = query_status(config.paths.status_socket)
             assert health["depth_m"] == 41.0
             assert health["nav_socket"]["bad_lines"] == len(bad_lines)
+            deadline = time.monotonic() + 5.0  # the second client's close reaches the daemon's loop in its own time
+            while query_status(config.paths.status_socket)["nav_socket"]["closed_clients"] < 1:
+                assert time.monotonic() < deadline, "the second client's close was never seen"
+                time.sleep(0.05)
+            sockets = query_status(config.paths.status_socket)["nav_socket"]
+            assert (sockets["clients"], sockets["closed_clients"], sockets["dropped_clients"]) == (1, 1, 0)
             assert health["daemon"]["socket_bad_depths"] == len(bad_depths)
             assert health["daemon"]["socket_messages"] == 1 + len(bad_depths) + 1 + len(good) + len(bad_velocities)
             assert health["daemon"]["velocities_in"] == len(good)

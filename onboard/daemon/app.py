@@ -168,7 +168,9 @@ class OnboardDaemon:
                                                        reason=getattr(event, "reason", "unknown sentence"))
         elif isinstance(event, (Connected, Disconnected, Ready)):
             self._record("event", what="link", kind=type(event).__name__, detail=repr(event))
-            log_event(log, logging.INFO, "link_" + type(event).__name__.lower(), type(event).__name__.lower(), detail=repr(event))
+            # A lost modem is worth a warning: ranging stops until the port is back.
+            level = logging.WARNING if isinstance(event, Disconnected) else logging.INFO
+            log_event(log, level, "link_" + type(event).__name__.lower(), type(event).__name__.lower(), detail=repr(event))
             if isinstance(event, Ready) and self.next_status_utc_s is None and self.mission_time() is not None:
                 self.next_status_utc_s = self.mission_time() + self.config.navigation.status_interval_s
             if isinstance(event, Ready):

@@ -52,12 +52,14 @@ class JsonLineServer:
         self.max_buffer_bytes, self.max_line_bytes = max_buffer_bytes, max_line_bytes
         self.on_bad_line = on_bad_line
         self.clients: dict[socket.socket, dict] = {}
-        self.dropped_clients = 0
+        self.dropped_clients = 0  # too slow to read: dropped by us
+        self.closed_clients = 0  # went away (closed the connection, or it failed)
         self.bad_lines = 0
 
     def stats(self) -> dict:
         """Counters for the health report."""
-        return {"clients": len(self.clients), "dropped_clients": self.dropped_clients, "bad_lines": self.bad_lines}
+        return {"clients": len(self.clients), "closed_clients": self.closed_clients,
+                "dropped_clients": self.dropped_clients, "bad_lines": self.bad_lines}
 
     def _bad_line(self, reason: str, line: bytes) -> None:
         self.bad_lines += 1
@@ -137,14 +139,17 @@ class JsonLineServer:
         line = (json.dumps(jsonable(record), separators=(",", ":")) + "\n").encode()
         for sock, state in list(self.clients.items()):
             if len(state["out"]) + len(line) > self.max_buffer_bytes:
-                self._drop(sock)
+                self._drop(sock, slow=True)
                 continue
             state["out"] += line
             self.on_writable(sock)
 
-    def _drop(self, sock) -> None:
-        self.clients.pop(sock, None)
-        self.dropped_clients += 1
+    def _drop(self, sock, slow: bool = False) -> None:
+        if self.clients.pop(sock, None) is not None:
+            if slow:
+                self.dropped_clients += 1
+            else:
+                self.closed_clients += 1
         try:
             sock.close()
         except OSError:
