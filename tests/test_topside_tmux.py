@@ -69,8 +69,9 @@ def screen(tmp_path):
 
 def test_help_completion_toolbar_and_history_at_80x24(screen, data_dir):
     screen.start()
-    first = screen.text()
-    assert "link: none" in first.splitlines()[-1] and "vehicle: not heard" in first  # the bottom toolbar
+    # The prompt is drawn before the toolbar under load: wait for the last line, then read the screen.
+    first = screen.wait_for("vo>", bottom="link: none")
+    assert "link: none" in first.rstrip("\n").splitlines()[-1] and "vehicle: not heard" in first  # the bottom toolbar
     screen.keys("hel", "Tab", "Enter")
     shown = screen.wait_for("`help CMD` explains one; CMD --json prints JSON.")
     assert "base-offset [LEVEL=OFFSET ...]" in shown
