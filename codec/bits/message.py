@@ -8,7 +8,8 @@ from dataclasses import dataclass
 
 from ..errors import CodecError, DecodeError, OutOfRangeError
 from .bitio import BitReader, BitWriter, ceil_log2
-from .fields import Context, FieldCodec, Policy
+from .auth import bound_times
+from .fields import Context, FieldCodec, Policy, TimeCodec
 from .schema import MessageSchema, SchemaSet
 from .sizes import fields_bits, message_size
 
@@ -225,8 +226,18 @@ class Codec:
         encode_fields(body, schema, values, ctx, head=False)
         frame = head.to_bytes() + body.to_bytes()
         if self.authenticator is not None:
-            frame = self.authenticator.sign(frame)
+            frame = self.authenticator.sign(frame, self._decoded_times(schema, frame, values))
         return frame
+
+    def _decoded_times(self, schema: MessageSchema, frame: bytes, values: dict) -> tuple[float, ...]:
+        """The time-of-day values of `frame` as a receiver will decode them (the tag binds those, see auth.py),
+        resolved against the message's own time, which any receiver's clock is within half a period of."""
+        codecs = [f.codec for f in schema.fields if isinstance(f.codec, TimeCodec) and values.get(f.name) is not None]
+        if not codecs:
+            return ()
+        reference_s = float(values[next(f.name for f in schema.fields if f.codec is codecs[0])]) / codecs[0].conversion
+        _, decoded, _ = self._decode_unverified(frame, "strict", reference_s, schema.name)
+        return bound_times(schema, decoded)
 
     def _schema_for(self, data: bytes, name: str | None) -> MessageSchema:
         if name is not None:
@@ -249,7 +260,13 @@ class Codec:
 
         `now_s` is the receiver's clock (s since the epoch) that time-of-day fields are resolved against; the
         codec never reads a clock itself, so decoding is reproducible and the caller decides which clock counts."""
-        data = bytes(data)
+        schema, ordered, size = self._decode_unverified(bytes(data), policy, now_s, name)
+        if self.authenticator is not None:
+            size = self.authenticator.verify(bytes(data), size, schema, ordered)
+        return Decoded(schema.name, ordered, size)
+
+    def _decode_unverified(self, data: bytes, policy, now_s: float, name: str | None) -> tuple[MessageSchema, dict, int]:
+        """(schema, values in schema order, size in bytes without any tag) of the first message in `data`."""
         schema = self._schema_for(data, name)
         ctx = Context(_policy(policy), schema.name, _clock(now_s))
         head_bits = schema.id_bits + fields_bits(schema, True, head=True)
@@ -262,10 +279,7 @@ class Codec:
         body = BitReader(data[head_bytes:])
         values.update(decode_fields(body, schema, ctx, head=False))
         ordered = {f.name: values[f.name] for f in schema.fields if f.name in values}
-        size = head_bytes + (body.position + 7) // 8
-        if self.authenticator is not None:
-            size = self.authenticator.verify(data, size, schema, ordered)
-        return Decoded(schema.name, ordered, size)
+        return schema, ordered, head_bytes + (body.position + 7) // 8
 
     def decode(self, data: bytes, policy="strict", *, now_s: float, name: str | None = None) -> Decoded:
         """One message; trailing zero bytes (modem frame padding) are ignored, anything else after it is an error.
