@@ -323,10 +323,16 @@ def _log_replay(args) -> int:
     except (RecorderError, OSError) as exc:
         print(f"vo log replay: error: {exc}", file=sys.stderr)
         return 2
+    # A corrupt log (bytes that are no record) is a failed replay, exit 1, as for `vo log show`; a cut tail (kill -9)
+    # is not. The figures of the good records before it are still printed.
+    status = 1 if result.tail == "corrupt" else 0
+    if status:
+        print(f"vo log replay: error: {args.file} is corrupt past its last good record; only the records before it"
+              " were replayed", file=sys.stderr)
     if args.jsonl:
         for row in result.ranges + result.navs:
             print(json.dumps(row))
-        return 0
+        return status
     summary = result.summary()
     if args.json:
         print(json.dumps(summary))
@@ -338,7 +344,7 @@ def _log_replay(args) -> int:
             print(f"  {summary['identical']} of {summary['compared']} ranges identical to the log (to 1 mm), largest"
                   f" difference {summary['max_range_difference_m']:.3g} m; {summary['budget_fallbacks_in_log']} were"
                   " budget fallbacks in the log (recomputed here)")
-    return 0
+    return status
 
 
 def _cmd_onboard(args) -> int:
@@ -347,12 +353,15 @@ def _cmd_onboard(args) -> int:
     if args.status:
         import json
 
-        from onboard.daemon.sockets import query_status
+        from onboard.daemon.sockets import StatusReplyError, query_status
 
         try:
             print(json.dumps(query_status(Path(args.status)), indent=2))
         except OSError as exc:
             print(f"vo onboard: error: no daemon answers on {args.status}: {exc}", file=sys.stderr)
+            return 2
+        except StatusReplyError as exc:
+            print(f"vo onboard: error: {exc}", file=sys.stderr)
             return 2
         return 0
     if not args.config:

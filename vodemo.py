@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import secrets
 import shutil
 import signal
@@ -93,6 +94,13 @@ status_socket = "{run / "status.sock"}"
     return path
 
 
+def _write_private(path: Path, text: str) -> None:
+    """A file only its owner may read (the daemon and the console refuse a key file others can read)."""
+    path.unlink(missing_ok=True)
+    with open(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600), "w") as handle:
+        handle.write(text)
+
+
 def _network(ports: dict) -> dict:
     """The demo network's TDMA schedule: slots from the scenario file (the demo imports no hwsim code), counted from
     the simulation's start (hwsim's ports.json)."""
@@ -114,7 +122,7 @@ def _terminate(proc: subprocess.Popen | None, timeout_s: float = 10.0) -> None:
 
 def run_programs(plan: DemoPlan, run: Path, log=print) -> dict:
     """Start the three programs, send the update, wait for the end; returns the paths and the topside's output."""
-    (run / "topside.key").write_text(secrets.token_hex(32))
+    _write_private(run / "topside.key", secrets.token_hex(32) + "\n")
     duration_s = plan.minutes * 60.0
     procs = {}
     out = {name: open(run / f"{name}.log", "w") for name in ("hwsim", "onboard", "topside")}

@@ -108,7 +108,7 @@ def main() -> int:
         while not (run / "ports.json").exists():
             time.sleep(0.05)
         ports = json.loads((run / "ports.json").read_text())
-        (run / "topside.key").write_text("00" * 32)
+        vodemo._write_private(run / "topside.key", "00" * 32)
         network = vodemo._network(ports) | {"speed": args.speed}
         config = vodemo._vehicle_config(run, ports["nodes"]["vehicle"]["link"], ports["nodes"]["topside"]["modem_id"],
                                         network)

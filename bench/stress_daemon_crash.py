@@ -166,6 +166,7 @@ def start_hwsim(scenario: Path, speed: float, seed: int, work: Path) -> tuple[su
 
 def write_vehicle_config(work: Path, network: Network, vehicle_slot: int) -> Path:
     (work / "key").write_text(KEY.hex())
+    (work / "key").chmod(0o600)  # the daemon refuses a key file others can read
     text = f"""base = "{SAMPLE}"
 [modem]
 device = "{network.ports['nodes']['vehicle']['link']}"
@@ -484,7 +485,7 @@ class Stress:
 
     def on_disk(self):
         try:
-            loaded = StateStore(self.work / "state").load()
+            loaded = StateStore(self.work / "state", KEY).load()
         except StateFileError as exc:
             return f"unreadable: {exc}"
         return None if loaded is None else State.from_json(loaded.to_json())

@@ -50,7 +50,7 @@ def child(state_dir: Path, vo_dir: Path, seed: int) -> None:
 
     sets = load_eof_sets(vo_dir)
     first = min(sets)
-    keeper = EnvironmentKeeper(sets, StateStore(state_dir), Authenticator(KEY),
+    keeper = EnvironmentKeeper(sets, StateStore(state_dir, KEY), Authenticator(KEY),
                                initial=EnvironmentState(first, (0.0,) * sets[first].num_eofs))
     state = keeper.state
     if keeper.resume_problem:
@@ -128,7 +128,7 @@ def main() -> int:
         last_acked, last_tried = None, None  # (sequence, set id, hash)
         for round_number in range(args.kills + 1):
             try:
-                loaded = StateStore(state_dir).load()  # before the child runs: it changes the file at once
+                loaded = StateStore(state_dir, KEY).load()  # before the child runs: it changes the file at once
                 on_disk = (loaded.sequence, loaded.eof_set_id, loaded.weights_hash) if loaded else None
             except StateFileError as exc:
                 on_disk = f"unreadable: {exc}"

@@ -28,6 +28,7 @@ SPEED = 10.0
 def _config(tmp_path: Path, device: str, data_dir: Path, budget_s: float = 1.0):
     """The sample vehicle file, over tests/scenarios/daemon_tdma.toml: one beacon (north, slot 0), the vehicle in slot 4."""
     (tmp_path / "key").write_text(KEY.hex())
+    (tmp_path / "key").chmod(0o600)
     text = f"""base = "{SAMPLE}"
 [modem]
 device = "{device}"
@@ -106,7 +107,8 @@ def test_an_update_is_applied_persisted_and_acked_and_every_rejection_says_why(t
             topside.poll(1.0)  # handshakes
             old_profile = daemon.daemon.ocean.profile_hash
             daemon.daemon.ocean.ray_table(30.0)  # a table of the initial ocean, as a north ping would build
-            topside.send("EnvironmentUpdate", _update(1, FIELD, sim.now()))
+            issued_s = sim.now()
+            topside.send("EnvironmentUpdate", _update(1, FIELD, issued_s))
             ack = topside.wait_ack(1)
             assert ack["result"] == "ACCEPTED"
             # The switch freed the old ocean's tables: nothing is left to discard.
@@ -121,7 +123,8 @@ def test_an_update_is_applied_persisted_and_acked_and_every_rejection_says_why(t
             rejections = {
                 2: ("BAD_AUTHENTICATION", Codec(load_project_messages(), authenticator=Authenticator(b"k" * 32)),
                     _update(2, [0.0] * 7, sim.now())),
-                1: ("STALE_SEQUENCE", None, _update(1, [1.0] * 7, sim.now())),
+                # (time, sequence) not after the accepted update's: issued a minute before it
+                1: ("STALE_SEQUENCE", None, _update(1, [1.0] * 7, issued_s - 60.0)),
                 3: ("OUT_OF_BOUNDS", None, _update(3, [30.0] + [0.0] * 6, sim.now())),
             }
             for sequence, (expected, signer, values) in rejections.items():

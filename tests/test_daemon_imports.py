@@ -25,7 +25,8 @@ from onboard.daemon.app import OnboardDaemon
 from onboard.daemon.config import load_config
 
 tmp = Path.cwd()
-config = load_config(r"{config}").with_overrides(device=str(tmp / "no-modem"), state_dir=tmp / "state",
+(tmp / "vehicle.toml").write_text('base = "{config}"\\n[security]\\nauthentication = "off"\\n[paths]\\nstate_dir = "s"\\nlog_dir = "l"\\n')
+config = load_config(tmp / "vehicle.toml").with_overrides(device=str(tmp / "no-modem"), state_dir=tmp / "state",
                                                   log_dir=tmp / "log", socket=tmp / "nav.sock",
                                                   status_socket=tmp / "status.sock")
 daemon = OnboardDaemon(config)

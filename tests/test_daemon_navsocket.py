@@ -49,10 +49,11 @@ own_slot = 3
 depth_source = "socket"
 depth_m = {CONFIG_DEPTH_M}
 {navigation}
+[security]
+authentication = "off"
 [paths]
 state_dir = "{tmp_path / 'state'}"
 log_dir = "{tmp_path / 'log'}"
-key_file = "{tmp_path / 'no-key'}"
 socket = "{tmp_path / 'nav.sock'}"
 status_socket = "{tmp_path / 'status.sock'}"
 """

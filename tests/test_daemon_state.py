@@ -19,6 +19,7 @@ from onboard.daemon import (
     EofSetDirectoryError,
     StateError,
     StateFileError,
+    StateResumeError,
     StateStore,
     load_eof_sets,
     sequence_is_newer,
@@ -70,7 +71,7 @@ def signer():
 def make_keeper(sets, directory, ids, authenticated=True, **kwargs):
     initial = EnvironmentState(ids[0], (0.0,) * 7)
     auth = Authenticator(KEY) if authenticated else None
-    return EnvironmentKeeper(sets, StateStore(directory), auth, initial=initial, **kwargs)
+    return EnvironmentKeeper(sets, StateStore(directory, KEY if authenticated else None), auth, initial=initial, **kwargs)
 
 
 def update(set_id, sequence, weights=None, time=NOW_S):
@@ -99,7 +100,7 @@ def test_update_is_applied_persisted_and_acked(sets, ids, tmp_path, signer):
     assert decision.state.sequence == 1 and decision.state.changed_by == "EnvironmentUpdate"
     assert keeper.state == decision.state
     # On disk before the decision came back: a fresh store reads exactly it.
-    assert StateStore(tmp_path / "state").load() == decision.state
+    assert StateStore(tmp_path / "state", KEY).load() == decision.state
     ack = Codec(load_project_messages()).encode("Ack", decision.ack_values)
     back = Codec(load_project_messages()).decode(ack, now_s=NOW_S).values
     assert back["result"] == "ACCEPTED" and back["acked_id"] == 100 and back["acked_sequence"] == 1
@@ -154,6 +155,8 @@ def test_every_state_the_keeper_makes_has_an_ocean_and_a_daemon_starts_on_it(set
         assert ocean.profile_hash == expected.profile_hash
         assert ocean.weights_hash16 == decision.state.weights_hash  # what VehicleStatus reports to topside
     config = tmp_path / "vehicle.toml"
+    (tmp_path / "key").write_bytes(KEY)
+    (tmp_path / "key").chmod(0o600)
     config.write_text(f"""base = "{Path(__file__).resolve().parents[1] / 'firmware_configs' / 'vehicles' / 'icex20.toml'}"
 [modem]
 device = "{tmp_path / 'no-modem'}"
@@ -162,7 +165,7 @@ vo_dir = "{tmp_path / 'vo'}"
 [paths]
 state_dir = "{tmp_path / 'state'}"
 log_dir = "{tmp_path / 'log'}"
-key_file = "{tmp_path / 'no-key'}"
+key_file = "{tmp_path / 'key'}"
 """)
     daemon = OnboardDaemon(load_config(config))  # resumes the saved state; the port is opened only by the loop
     try:
@@ -296,7 +299,7 @@ def test_disk_failure_is_busy_and_changes_nothing(sets, ids, tmp_path, signer, m
     assert decision.result == "BUSY" and "No space left" in decision.reason
     assert keeper.state == before_state
     monkeypatch.undo()
-    assert StateStore(directory).load() == before_state
+    assert StateStore(directory, KEY).load() == before_state
     assert {k: v for k, v in snapshot(directory).items() if not k.endswith(".tmp")} == before_files
 
 
@@ -313,14 +316,17 @@ def test_resume_after_restart_keeps_state_and_refuses_replays(sets, ids, tmp_pat
     assert restarted.handle_frame(frame, NOW_S + 60).result == "STALE_SEQUENCE"
 
 
-def test_saved_state_of_a_vanished_set_falls_back_but_keeps_the_sequence(sets, ids, tmp_path, signer):
+def test_saved_state_of_a_vanished_set_is_refused_unless_told_what_to_start_from(sets, ids, tmp_path, signer):
     directory = tmp_path / "state"
     keeper = make_keeper(sets, directory, ids)
     send(keeper, signer, "EnvironmentSelect", {"eof_set_id": ids[1], "sequence": 9, "time": NOW_S})
     only_icex = {ids[0]: sets[ids[0]]}
-    restarted = make_keeper(only_icex, directory, ids)
-    assert restarted.state.eof_set_id == ids[0] and restarted.state.sequence == 9
-    assert f"0x{ids[1]:08x}" in restarted.resume_problem
+    with pytest.raises(StateResumeError, match=f"0x{ids[1]:08x} is not loaded") as info:
+        make_keeper(only_icex, directory, ids)
+    assert 'bad_state = "previous"' in str(info.value) and str(directory / StateStore.FILE_NAME) in str(info.value)
+    restarted = make_keeper(only_icex, directory, ids, bad_state="config")
+    assert restarted.state.eof_set_id == ids[0] and restarted.state.sequence is None
+    assert restarted.state_source.startswith("configuration, because") and f"0x{ids[1]:08x}" in restarted.resume_problem
 
 
 def test_crash_between_write_and_rename_leaves_the_old_state(sets, ids, tmp_path, signer, monkeypatch):
@@ -343,23 +349,107 @@ def test_crash_between_write_and_rename_leaves_the_old_state(sets, ids, tmp_path
     monkeypatch.undo()
     # The new state is complete in the temp file, but the file that counts is the old one.
     assert (directory / (StateStore.FILE_NAME + ".tmp")).exists()
-    assert StateStore(directory).load() == old
+    assert StateStore(directory, KEY).load() == old
     assert make_keeper(sets, directory, ids).state == old
 
 
-def test_corrupt_file_falls_back_to_the_previous_copy(sets, ids, tmp_path, signer):
-    directory = tmp_path / "state"
+def _two_updates(sets, ids, directory, signer):
     keeper = make_keeper(sets, directory, ids)
     first = send(keeper, signer, "EnvironmentUpdate", update(ids[0], 1)).state
-    send(keeper, signer, "EnvironmentUpdate", update(ids[0], 2, [{"index": 1, "weight": 1.0}]))
+    second = send(keeper, signer, "EnvironmentUpdate", update(ids[0], 2, [{"index": 1, "weight": 1.0}])).state
+    return first, second
+
+
+@pytest.mark.parametrize("damage", ["flipped digit", "truncated", "deleted"])
+def test_a_damaged_current_file_is_never_silently_replaced_by_the_previous_copy(damage, sets, ids, tmp_path, signer):
+    directory = tmp_path / "state"
+    first, _ = _two_updates(sets, ids, directory, signer)
     path = directory / StateStore.FILE_NAME
     data = bytearray(path.read_bytes())
-    data[data.index(b'"sequence": 2') + 12] = ord("3")  # one flipped digit: valid JSON, wrong checksum
-    path.write_bytes(bytes(data))
-    store = StateStore(directory)
-    assert store.load() == first
-    assert store.recovered_from is not None and str(path) in str(store.recovered_from)
-    assert "checksum" in str(store.recovered_from)
+    if damage == "flipped digit":
+        data[data.index(b'"sequence": 2') + 12] = ord("3")  # valid JSON, wrong MAC
+        path.write_bytes(bytes(data))
+    elif damage == "truncated":
+        path.write_bytes(bytes(data[: len(data) // 2]))
+    else:
+        path.unlink()
+    with pytest.raises(StateFileError) as info:
+        StateStore(directory, KEY).load()
+    assert info.value.path == path
+    with pytest.raises(StateResumeError, match="Nothing was started from it"):
+        make_keeper(sets, directory, ids)
+    chosen = make_keeper(sets, directory, ids, bad_state="previous")
+    assert chosen.state == first  # the latest Ack is undone, and the keeper says so
+    assert chosen.state_source.startswith(f"previous copy {directory / StateStore.PREVIOUS_NAME}, because")
+    assert str(path) in chosen.state_source
+
+
+def test_a_planted_state_is_refused_however_it_is_planted(sets, ids, tmp_path, signer, icex_set):
+    """Write access to the state disk without the key: an unkeyed checksum, a forged MAC, or (with the key, e.g. a
+    bug) weights and offsets no command could have set — none is resumed."""
+    directory = tmp_path / "state"
+    _two_updates(sets, ids, directory, signer)
+    planted = EnvironmentState(ids[0], (30.0,) + (0.0,) * 6, sequence=100)
+    StateStore(directory, None).save(planted)  # a valid SHA-256, no HMAC
+    with pytest.raises(StateResumeError, match="only an unkeyed SHA-256"):
+        make_keeper(sets, directory, ids)
+    StateStore(directory, b"another-key-of-sixteen-bytes").save(planted)
+    with pytest.raises(StateResumeError, match="HMAC does not match"):
+        make_keeper(sets, directory, ids)
+    StateStore(directory, KEY).save(planted)
+    with pytest.raises(StateResumeError, match="EOF 1 weight 30.000 m/s outside"):
+        make_keeper(sets, directory, ids)
+    StateStore(directory, KEY).save(EnvironmentState(ids[0], (0.0,) * 7, {0: 500.0}, sequence=100))
+    with pytest.raises(StateResumeError, match="base offset 500.00 m/s at level 0 outside -10.24..10.23"):
+        make_keeper(sets, directory, ids)
+
+
+# ---------------------------------------------------------------------------------------------- replay protection
+
+def test_old_signed_frames_stay_refused_after_the_sequence_wraps(sets, ids, tmp_path, signer):
+    """The probe: after legitimate updates 129 and 200, old signed updates 1 and 2 put the vehicle back."""
+    keeper = make_keeper(sets, tmp_path / "state", ids, command_window_s=600.0)
+    old = [signer.encode("EnvironmentUpdate", update(ids[0], n, time=NOW_S + n)) for n in (1, 2)]
+    for frame, n in zip(old, (1, 2)):
+        assert keeper.handle_frame(frame, NOW_S + n).result == "ACCEPTED"
+    for n in (129, 200):
+        values = update(ids[0], n, [{"index": 1, "weight": n / 100}], time=NOW_S + n)
+        assert send(keeper, signer, "EnvironmentUpdate", values, NOW_S + n).result == "ACCEPTED"
+    applied = keeper.state
+    for frame in old:
+        decision = keeper.handle_frame(frame, NOW_S + 201)
+        assert decision.result == "STALE_SEQUENCE" and "is not after the last accepted" in decision.reason
+    assert keeper.state == applied
+
+
+def test_lost_state_files_do_not_reopen_old_frames(sets, ids, tmp_path, signer):
+    directory = tmp_path / "state"
+    keeper = make_keeper(sets, directory, ids)
+    frame = signer.encode("EnvironmentUpdate", update(ids[0], 1, time=NOW_S))
+    assert keeper.handle_frame(frame, NOW_S).result == "ACCEPTED"
+    shutil.rmtree(directory)
+    restarted = make_keeper(sets, directory, ids)
+    restarted.set_not_before(NOW_S + 100)
+    decision = restarted.handle_frame(frame, NOW_S + 120)
+    assert decision.result == "STALE_SEQUENCE" and "before this daemon started" in decision.reason
+    fresh = signer.encode("EnvironmentUpdate", update(ids[0], 1, time=NOW_S + 110))
+    assert restarted.handle_frame(fresh, NOW_S + 120).result == "ACCEPTED"
+
+
+def test_a_command_outside_the_time_window_is_refused(sets, ids, tmp_path, signer):
+    keeper = make_keeper(sets, tmp_path / "state", ids, command_window_s=300.0)
+    decision = send(keeper, signer, "EnvironmentUpdate", update(ids[0], 1, time=NOW_S - 3600), NOW_S)
+    assert decision.result == "STALE_SEQUENCE" and "-3600 s from the vehicle's clock" in decision.reason
+    assert send(keeper, signer, "EnvironmentUpdate", update(ids[0], 1, time=NOW_S - 200), NOW_S).result == "ACCEPTED"
+
+
+def test_a_recording_replayed_a_day_later_at_the_same_time_of_day_fails_its_tag(sets, ids, tmp_path, signer):
+    """The wire carries the time of day only; the tag binds the whole time, so the replay cannot pass as new."""
+    keeper = make_keeper(sets, tmp_path / "state", ids, command_window_s=300.0)
+    frame = signer.encode("EnvironmentUpdate", update(ids[0], 1, time=NOW_S))
+    decision = keeper.handle_frame(frame, NOW_S + 86400.0)
+    assert decision.result == "BAD_AUTHENTICATION" and "another day" in decision.reason
+    assert keeper.handle_frame(frame, NOW_S + 1.0).result == "ACCEPTED"
 
 
 def test_corrupt_file_without_a_good_copy_is_a_typed_error_naming_it(tmp_path):
@@ -367,7 +457,7 @@ def test_corrupt_file_without_a_good_copy_is_a_typed_error_naming_it(tmp_path):
     directory.mkdir()
     (directory / StateStore.FILE_NAME).write_bytes(b'{"format": "virtual-ocean environment st')
     with pytest.raises(StateFileError) as info:
-        StateStore(directory).load()
+        StateStore(directory, KEY).load()
     assert str(directory / StateStore.FILE_NAME) in str(info.value) and info.value.path.name == StateStore.FILE_NAME
 
 
@@ -377,6 +467,15 @@ def test_nothing_saved_loads_none_and_keeper_uses_initial(sets, ids, tmp_path):
     assert keeper.state.eof_set_id == ids[0] and keeper.state.sequence is None
     with pytest.raises(StateError, match="cannot choose"):
         EnvironmentKeeper(sets, StateStore(tmp_path / "empty"), None)
+
+
+def test_other_netcdf_data_in_the_vo_folder_is_no_error(data_dir, caplog):
+    """The shipped folder holds the camp's bathymetry beside the EOF set: ignored quietly, not an ERROR each start."""
+    with caplog.at_level(logging.INFO, logger="onboard.daemon.state"):
+        sets = load_eof_sets(data_dir)
+    assert len(sets) == 1
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
+    assert any("etopo1_camp_seadragon.nc is not a VO file" in r.getMessage() for r in caplog.records)
 
 
 def test_load_eof_sets_skips_bad_files_and_refuses_duplicates(vo_dir, icex_set, caplog):

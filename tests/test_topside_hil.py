@@ -28,11 +28,14 @@ KEY = bytes(range(32))
 class VehicleReceiver(threading.Thread):
     """Decodes each environment message that reaches the vehicle's modem and answers one Ack (through the modem)."""
 
-    def __init__(self, sim, key: bytes | None, result: str = "ACCEPTED"):
+    def __init__(self, sim, key: bytes | None, result: str = "ACCEPTED", ack_key: bytes | None = ...):
         super().__init__(daemon=True)
+        self.sim = sim
         self.client = Client(sim, "vehicle")
         self.codec = Codec(load_project_messages(), Authenticator(key) if key else None)
-        self.acker = Codec(load_project_messages())  # the vehicle's Ack goes out unsigned here
+        # The vehicle signs its Acks and VehicleStatus with the shared key (ack_key=None: a forger without it).
+        ack_key = key if ack_key is ... else ack_key
+        self.acker = Codec(load_project_messages(), Authenticator(ack_key) if ack_key else None)
         self.result = result
         self.received: list = []
         self.stop = threading.Event()
@@ -50,7 +53,7 @@ class VehicleReceiver(threading.Thread):
         typed = parse_typed(line, Checksum.REQUIRE)
         name = getattr(typed, "sentence_name", "")
         if name == "CARXD" and typed.dest == 1:
-            now = time.time()
+            now = self.sim.now()  # the vehicle's modem clock: the tag binds the full issue time, day included
             message = self.codec.decode(typed.data, now_s=now)
             self.received.append(message)
             ack = {"acked_id": self.codec.schema(message.name).id, "acked_sequence": message.values["sequence"],
@@ -79,6 +82,7 @@ def run_console(tmp_path: Path, port: str, script: str, *extra: str, json_mode: 
     script_file.write_text(script)
     key_file = tmp_path / "key.hex"
     key_file.write_text(KEY.hex())
+    key_file.chmod(0o600)
     env = dict(os.environ, VO_STATE_DIR=str(tmp_path / "state"))
     command = [sys.executable, "-m", "vocli", "topside", "--port", port, "--key", str(key_file), "--script",
                str(script_file), *(["--json"] if json_mode else []), *extra]
@@ -109,11 +113,23 @@ def test_weights_of_rank_1_are_sent_signed_and_accepted(tmp_path, sim, data_dir)
     chosen = next(r for r in out if r.get("message") == "EnvironmentUpdate")
     assert ranking[0]["rank"] == 1 and ranking[0]["eofs"] == [1, 2, 4, 6, 7]
     assert out[-1] == {"sent": True, "message": "EnvironmentUpdate", "sequence": 1, "attempts": 1, "result": "ACCEPTED",
-                       "authenticated_ack": False, "bytes": 30}
+                       "authenticated_ack": True, "bytes": 30}
     [update] = receiver.received  # the receiver's codec verified the tag
     assert update.name == "EnvironmentUpdate" and update.values["sequence"] == 1
     assert update.values["weights"] == chosen["quantised"]["weights"]  # what `choose` showed is what arrived
     assert [w["weight"] for w in update.values["weights"]] == pytest.approx(ranking[0]["weights"], abs=5e-4)
+
+
+def test_an_ack_without_a_valid_tag_is_not_taken_as_the_vehicles_answer(tmp_path, sim, data_dir):
+    receiver = VehicleReceiver(sim, KEY, ack_key=None)  # the command arrives; the "Ack" that answers is unsigned
+    receiver.start()
+    try:
+        done = run_console(tmp_path, sim.port_map()["camp"]["link"], "select-set eeof_itp_2013\nsend\n", "--yes",
+                           "--ack-timeout", "8")
+    finally:
+        receiver.close()
+    assert done.returncode != 0 and len(receiver.received) == 1
+    assert "1 Ack(s) without a valid tag were ignored" in done.stdout + done.stderr
 
 
 def test_select_set_is_sent_signed_and_accepted(tmp_path, sim, data_dir):

@@ -38,7 +38,7 @@ import numpy as np
 from .errors import ProfileError, VirtualOceanFileError
 from .profile import Interpolation, SoundSpeedProfile
 
-__all__ = ["EofSet", "read_vo_file", "write_vo_file", "NonOrthonormalEofWarning"]
+__all__ = ["EofSet", "read_vo_file", "write_vo_file", "is_other_netcdf", "NonOrthonormalEofWarning"]
 
 _ORTHONORMAL_TOLERANCE = 1e-3
 
@@ -144,6 +144,18 @@ _REQUIRED = {
     "pdf_val": ("dim_kde", "dim_eofs"),
     "pdf_freq": ("dim_kde", "dim_eofs"),
 }
+
+
+def is_other_netcdf(path: str | Path) -> bool:
+    """Whether `path` is a readable NetCDF file with none of a VO file's variables: a folder of VO files may also hold
+    other NetCDF data (ICEX20's bathymetry), which is no VO file rather than a broken one."""
+    import netCDF4
+
+    try:
+        with netCDF4.Dataset(path, "r") as dataset:
+            return not any(name in dataset.variables for name in _REQUIRED)
+    except OSError:
+        return False
 
 
 def read_vo_file(path: str | Path) -> EofSet:

@@ -25,6 +25,7 @@ from .state import EnvironmentState
 from .state import EofSetDirectoryError
 from .state import StateError
 from .state import StateFileError
+from .state import StateResumeError
 from .state import StateStore
 from .state import load_eof_sets
 from .state import sequence_is_newer
@@ -52,7 +53,7 @@ __all__ = [
     "EnvironmentState",
     "EofSetDirectoryError",
     "StateError",
-    "StateFileError",
+    "StateFileError", "StateResumeError",
     "StateStore",
     "load_eof_sets",
     "sequence_is_newer",

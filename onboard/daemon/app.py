@@ -28,10 +28,10 @@ from pathlib import Path
 from codec.bits import Authenticator, Codec
 from codec.messages import load_project_messages
 
-from ..acoustics.errors import AcousticsError
 from ..ocean import VirtualOcean, ray_tables
-from .config import DaemonConfig
+from .config import ConfigError, DaemonConfig
 from .events import Connected, Disconnected, MalformedLine, RawLine, Ready, Reception, SendDone, SendFailed, UndecodableFrame, UnknownSentence
+from .instance import InstanceError, StateDirLock
 from .jsonlog import log_event
 from .keyfile import read_key
 from .link import SerialLink
@@ -42,7 +42,7 @@ from .session import ModemSession, Priority
 from .session_config import SessionConfig, TxWindow
 from .transitions import Link
 from .sockets import JsonLineServer, StatusServer
-from .state import EnvironmentKeeper, EnvironmentState, StateStore, load_eof_sets, ocean_of
+from .state import EnvironmentKeeper, EnvironmentState, StateStore, load_eof_sets, ocean_of, weight_bounds
 from .traveltime import TravelTimeRefused, owtt_from_toa
 
 __all__ = ["OnboardDaemon", "run_daemon"]
@@ -53,11 +53,16 @@ ENVIRONMENT_COMMANDS = ("EnvironmentSelect", "EnvironmentUpdate", "EnvironmentBa
 MAX_ACK_ATTEMPTS = 3
 
 
-def _read_key(path: Path | None) -> bytes | None:
-    """The shared HMAC key, or None when no key file is configured or it does not exist (no authentication)."""
-    if path is None or not Path(path).exists():
+RECORDER_RETRY_S = 60.0  # while the log cannot be created (a full or read-only disk), try again this often
+DEVICE_REPORT_S = 60.0  # while the modem's device cannot be opened, say so this often (the first failure at once)
+
+
+def _configured_key(config: DaemonConfig) -> bytes | None:
+    """The shared HMAC key; None only when the configuration says ``authentication = "off"``. A configured key file
+    that cannot be read (missing, open to others, too short) is fatal: authentication never lapses by accident."""
+    if config.security.authentication == "off":
         return None
-    return read_key(path)
+    return read_key(config.paths.key_file)
 
 
 class OnboardDaemon:
@@ -70,25 +75,42 @@ class OnboardDaemon:
             "velocities_in", "velocities_refused")}
         self.refusals: dict[str, int] = {}
         self.started_mono = clock()
-        key = _read_key(config.paths.key_file)
-        self.authenticated = key is not None
-        self.codec = Codec(load_project_messages())
+        # First, before anything is read or written: one daemon per state folder.
+        self.instance_lock = StateDirLock(config.paths.state_dir)
+        try:
+            self._start(config)
+        except BaseException:
+            self._release()  # a start that fails (a held device, a bad key, ...) leaves nothing held behind
+            raise
+
+    def _start(self, config: DaemonConfig) -> None:
+        clock = self.clock
+        key = _configured_key(config)
+        self.authentication = "hmac" if key is not None else "off"
+        self.codec = Codec(load_project_messages())  # decodes what the modem hears (beacons do not sign)
+        # The vehicle's own Acks and VehicleStatus carry the tag too, so the console can trust them.
+        self.signing_codec = Codec(load_project_messages(), Authenticator(key)) if key else self.codec
         env = config.environment
         self.eof_sets = load_eof_sets(env.vo_dir)
         initial = self._initial_state()
-        self.keeper = EnvironmentKeeper(self.eof_sets, StateStore(config.paths.state_dir),
-                                        Authenticator(key) if key else None, env.kde_margin, initial)
+        self.keeper = EnvironmentKeeper(self.eof_sets, StateStore(config.paths.state_dir, key),
+                                        Authenticator(key) if key else None, env.kde_margin, initial,
+                                        bad_state=env.bad_state, command_window_s=config.security.command_window_s)
         self.ocean = self._ocean_for(self.keeper.state)
         self.nav = Navigator(NavigatorConfig(accel_psd_m2ps3=config.navigation.process_noise_mps2,
                                              gate_chi2=config.navigation.gate_chi2))
         self.depth_m = config.navigation.depth_m
-        self.recorder = Recorder.create(config.paths.log_dir, prefix="vo-onboard")
+        self.recorder: Recorder | None = None
+        self.recorder_problem = ""
+        self._next_recorder_try = clock()
+        self._open_recorder()
         schedule = config.schedule
         window = (TxWindow(schedule.cycle_s, schedule.slot_s, schedule.own_slot, schedule.epoch_s)
                   if schedule.own_slot is not None else None)
         self.session = ModemSession(SessionConfig(modem_id=config.modem.modem_id, nvram=tuple(config.modem.nvram.items()),
                                                   tx_window=window), codec=self.codec, emit_lines=True)
         self.link = SerialLink(config.modem.device, config.modem.baud, self.session, clock=clock)
+        self._deferred_events = self._first_open()
         # The worker wakes the loop the moment a range is ready, so a range never waits for the next poll.
         self.ranger = Ranger(budget_s=config.ranging.budget_s, criterion=config.ranging.criterion, clock=clock,
                              on_ready=self.link.wake)
@@ -100,15 +122,52 @@ class OnboardDaemon:
         self.acks_in_flight: dict[int, tuple] = {}  # request id -> (dest, frame, attempt)
         self.stopping = False
         self._usr1 = False
+        self._device_report = {"failures_seen": 0, "next_report_mono": 0.0}
         self._record("event", what="start", config=str(config.path), environment=self.keeper.state.to_json(),
-                     profile_hash=self.ocean.profile_hash, authenticated=self.authenticated)
+                     profile_hash=self.ocean.profile_hash, authenticated=key is not None,
+                     authentication=self.authentication, state_source=self.keeper.state_source,
+                     resume_problem=self.keeper.resume_problem or None)
         log_event(log, logging.INFO, "start", "daemon started", device=config.modem.device,
                   set_id=f"0x{self.ocean.set_id:08x}", profile_hash=self.ocean.profile_hash,
-                  authenticated=self.authenticated, eof_sets=[f"0x{i:08x}" for i in sorted(self.eof_sets)],
-                  resume_problem=self.keeper.resume_problem or None)
+                  authenticated=key is not None, eof_sets=[f"0x{i:08x}" for i in sorted(self.eof_sets)],
+                  state_source=self.keeper.state_source, resume_problem=self.keeper.resume_problem or None)
+        if key is None:
+            log_event(log, logging.WARNING, "authentication_off", "AUTHENTICATION IS OFF ([security] authentication ="
+                      ' "off"): anyone with a modem can change this vehicle\'s sound speed', config=str(config.path),
+                      ignored_key_file=str(config.paths.key_file) if config.paths.key_file else None)
+
+    def _first_open(self) -> list:
+        """Open the modem's port now: a device another process holds is fatal at start (a second daemon, or a
+        terminal program left on the port), not a silent retry loop. A missing device is waited for (the loop
+        reports it, see `_watch_device`). The events are handled by the first `step`."""
+        events = self.link.poll(0.0)
+        if self.link.device_busy:
+            self.link.close()
+            raise InstanceError(self.config.modem.device, "the modem's device is held by another process",
+                                self.link.busy_holder)
+        return events
+
+    def _open_recorder(self) -> None:
+        """Create the log; a disk that refuses (full, read-only) degrades to not recording, loudly, and is tried again
+        every RECORDER_RETRY_S rather than stopping the vehicle's navigation."""
+        try:
+            self.recorder = Recorder.create(self.config.paths.log_dir, prefix="vo-onboard")
+        except (RecorderError, OSError) as exc:
+            self.recorder_problem = str(exc)
+            self._next_recorder_try = self.clock() + RECORDER_RETRY_S
+            log_event(log, logging.ERROR, "not_recording", "NOT RECORDING: the log cannot be created; retrying every"
+                      f" {RECORDER_RETRY_S:g} s", log_dir=str(self.config.paths.log_dir), error=str(exc))
+            return
+        if self.recorder_problem:
+            log_event(log, logging.WARNING, "recording", "recording again", path=str(self.recorder.path),
+                      after=self.recorder_problem)
+        self.recorder_problem = ""
 
     def _record(self, record_kind: str, /, **fields) -> None:
         """Append to the binary log; a full disk is logged and counted, never fatal."""
+        if self.recorder is None:
+            self.counters["record_errors"] += 1
+            return
         try:
             self.recorder.write(record_kind, fields)
         except RecorderError as exc:
@@ -124,11 +183,16 @@ class OnboardDaemon:
             if named or env.initial_set.lower() in (f"0x{set_id:08x}", str(set_id)):
                 weights = env.initial_weights or (0.0,) * eof_set.num_eofs
                 if len(weights) != eof_set.num_eofs:
-                    raise AcousticsError(f"{self.config.path}: environment.initial_weights has {len(weights)} values,"
-                                         f" the set has {eof_set.num_eofs} EOFs")
+                    raise ConfigError(self.config.path, "environment.initial_weights",
+                                      f"has {len(weights)} values, the set has {eof_set.num_eofs} EOFs")
+                for index, (weight, (low, high)) in enumerate(zip(weights, weight_bounds(eof_set, env.kde_margin)), 1):
+                    if not low <= weight <= high:
+                        raise ConfigError(self.config.path, "environment.initial_weights",
+                                          f"EOF {index} weight {weight:g} m/s is outside {low:.3f}..{high:.3f}"
+                                          f" (the set's KDE support + kde_margin {env.kde_margin:g})")
                 return EnvironmentState(set_id, tuple(weights))
-        raise AcousticsError(f"{self.config.path}: environment.initial_set {env.initial_set!r} is not among the EOF sets"
-                             f" loaded from {env.vo_dir}")
+        raise ConfigError(self.config.path, "environment.initial_set", f"{env.initial_set!r} is not among the EOF sets"
+                          f" loaded from {env.vo_dir}")
 
     def _ocean_for(self, state: EnvironmentState) -> VirtualOcean:
         env = self.config.environment
@@ -142,7 +206,11 @@ class OnboardDaemon:
 
     def mission_time(self) -> float | None:
         """Modem UTC now (POSIX s), or None before the modem has told the time (see `ModemClock`)."""
-        return self.session.utc_now(self.clock())
+        now = self.session.utc_now(self.clock())
+        if now is not None and self.keeper.not_before_s is None:
+            # The daemon's start in the modem's clock: while no replay mark survives, older commands are refused.
+            self.keeper.set_not_before(now - (self.clock() - self.started_mono))
+        return now
 
     # -- session events
 
@@ -306,7 +374,7 @@ class OnboardDaemon:
             # now rather than when the cache's budget fills. A range of the old ocean still in flight rebuilds its own.
             ray_tables.discard_other_profiles(self.ocean.profile_hash)
         dest = self.config.modem.topside_id if dest is None else dest
-        self._send_ack(dest, self.codec.encode("Ack", decision.ack_values), attempt=1)
+        self._send_ack(dest, self.signing_codec.encode("Ack", decision.ack_values), attempt=1)
         fields = {"t_s": self.mission_time(), "command": decision.message_name, "result": decision.result,
                   "reason": decision.reason, "changed": decision.changed, "state": decision.state.to_json(),
                   "profile_hash": self.ocean.profile_hash}
@@ -355,7 +423,7 @@ class OnboardDaemon:
             "clock_synced": bool(self.session.clock and self.session.clock.pps_synced), "low_battery": False, "leak": False,
             "fault": self.counters["handler_errors"] > 0, "spare": False,
         }
-        frame = self.codec.encode("VehicleStatus", values, policy="clamp")
+        frame = self.signing_codec.encode("VehicleStatus", values, policy="clamp")
         self.link.send(self.config.modem.topside_id, [frame], rate=self.config.modem.rate, priority=Priority.STATUS)
         self._record("message_tx", name="VehicleStatus", values=values)
 
@@ -370,7 +438,13 @@ class OnboardDaemon:
             "nav_socket": self.nav_socket.stats() if self.nav_socket else None,
             "navigation": None if estimate is None else {"x_m": estimate.x_m, "y_m": estimate.y_m, "sigma_h_m": estimate.sigma_h_m},
             "navigation_counters": dataclasses.asdict(self.nav.counters),
-            "recorder": str(self.recorder.path),
+            "recorder": str(self.recorder.path) if self.recorder else None,
+            "recording": self.recorder is not None, "recorder_problem": self.recorder_problem or None,
+            "authentication": self.authentication,
+            "warnings": (["authentication is off"] if self.authentication == "off" else [])
+                        + ([f"not recording: {self.recorder_problem}"] if self.recorder is None else []),
+            "state_source": self.keeper.state_source, "resume_problem": self.keeper.resume_problem or None,
+            "device_problem": None if self.link.is_open else (self.link.last_error or "not opened yet"),
         }
 
     # -- the loop
@@ -448,8 +522,12 @@ class OnboardDaemon:
         """One turn of the loop: modem I/O, finished ranges, sockets, timers."""
         deadline = self.ranger.next_deadline()
         wait = timeout_s if deadline is None else max(0.0, min(timeout_s, deadline - self.clock()))
-        for event in self.link.poll(wait):
+        events, self._deferred_events = self._deferred_events + self.link.poll(wait), []
+        for event in events:
             self.on_event(event)
+        self._watch_device()
+        if self.recorder is None and self.clock() >= self._next_recorder_try:
+            self._open_recorder()
         for record in self.ranger.poll():
             self._on_range(record)
         self._service_sockets()
@@ -458,9 +536,26 @@ class OnboardDaemon:
             self._usr1 = False
             log_event(log, logging.INFO, "health", "health", **self.health())
 
+    def _watch_device(self) -> None:
+        """A modem device that cannot be opened: WARNING at the first failure, then one line every DEVICE_REPORT_S
+        with the number of attempts since, until it opens (the link retries every few tenths of a second)."""
+        failures = self.link.counters["open_failures"]
+        report = self._device_report
+        if self.link.is_open or failures == report["failures_seen"] or self.clock() < report["next_report_mono"]:
+            return
+        first = report["next_report_mono"] == 0.0
+        log_event(log, logging.WARNING, "device_unavailable",
+                  "modem device cannot be opened" + ("" if first else " (still)"), device=self.config.modem.device,
+                  error=self.link.last_error, attempts=failures - report["failures_seen"],
+                  busy_pid=self.link.busy_holder)
+        report["failures_seen"], report["next_report_mono"] = failures, self.clock() + DEVICE_REPORT_S
+
     def run(self) -> int:
+        """The loop until SIGTERM, SIGINT or SIGHUP, each of which stops it cleanly (stop record, sockets removed).
+        SIGHUP does not reload: the configuration is read once, so a changed file takes a restart."""
         signal.signal(signal.SIGTERM, lambda *_: self.stop())
         signal.signal(signal.SIGINT, lambda *_: self.stop())
+        signal.signal(signal.SIGHUP, lambda *_: self.stop())
         signal.signal(signal.SIGUSR1, lambda *_: setattr(self, "_usr1", True))
         try:
             while not self.stopping:
@@ -475,8 +570,12 @@ class OnboardDaemon:
     def close(self) -> None:
         log_event(log, logging.INFO, "stop", "daemon stopping", **self.health())
         self._record("event", what="stop", health=self.health())
-        for closer in (self.link.close, self.ranger.close, self.recorder.close,
-                       getattr(self.nav_socket, "close", None), getattr(self.status_socket, "close", None)):
+        self._release()
+
+    def _release(self) -> None:
+        """Close whatever was opened (also after a start that failed half-way), the state folder's lock last."""
+        for name in ("link", "ranger", "recorder", "nav_socket", "status_socket", "instance_lock"):
+            closer = getattr(getattr(self, name, None), "release" if name == "instance_lock" else "close", None)
             if closer is not None:
                 try:
                     closer()
@@ -502,5 +601,4 @@ def _clip(value: float, bound: float) -> float:
 
 def run_daemon(config: DaemonConfig) -> int:
     os.makedirs(config.paths.state_dir, exist_ok=True)
-    os.makedirs(config.paths.log_dir, exist_ok=True)
     return OnboardDaemon(config).run()

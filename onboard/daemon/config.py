@@ -2,7 +2,8 @@
 
 Relative paths in the file are taken relative to the file itself, except `environment.vo_dir`, which may also be
 the word "data": the ICEX20 field data folder (`onboard.default_data_dir()`: $VO_DATA_DIR, else the packaged copy).
-Every problem raises `ConfigError` naming the file and the key.
+Every problem raises `ConfigError` naming the file and the key: every number must be finite and inside a physical
+range (TOML allows nan and inf; a NaN epoch or an infinite depth would only fail later, at the first send or range).
 
 Positions are metres east (x) and north (y) in the camp's local frame; depths are metres, positive down; times in
 seconds. Beacon slot times: beacon b transmits at every instant t (POSIX seconds, UTC) with
@@ -11,6 +12,7 @@ seconds. Beacon slot times: beacon b transmits at every instant t (POSIX seconds
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -18,11 +20,15 @@ from pathlib import Path
 from ..acoustics.errors import AcousticsError
 
 __all__ = ["ConfigError", "DaemonConfig", "ModemConfig", "EnvironmentConfig", "RangingConfig", "ScheduleConfig",
-           "BeaconSpec", "NavigationConfig", "PathsConfig", "load_config"]
+           "BeaconSpec", "NavigationConfig", "PathsConfig", "SecurityConfig", "load_config"]
 
 CRITERIA = ("nbc", "mbc")
 DEPTH_SOURCES = ("fixed", "socket")
 VELOCITY_SOURCES = ("none", "socket")
+AUTHENTICATION = ("hmac", "off")
+BAD_STATE = ("refuse", "previous", "config")  # onboard.daemon.state.BAD_STATE_POLICIES
+MAX_DEPTH_M = 11000.0  # the deepest ocean
+MAX_OFFSET_M = 1.0e6  # positions: within 1000 km of the camp (the frame is a local tangent plane)
 
 
 class ConfigError(AcousticsError):
@@ -51,6 +57,7 @@ class EnvironmentConfig:
     bottom_depth_m: float = 2680.0
     interpolation: str = "spline"
     kde_margin: float = 0.25  # accepted weights: KDE support widened by this fraction of its width on each side
+    bad_state: str = "refuse"  # a saved state that fails its check: refuse to start, or start from "previous" / "config"
 
 
 @dataclass(frozen=True)
@@ -105,6 +112,14 @@ class PathsConfig:
 
 
 @dataclass(frozen=True)
+class SecurityConfig:
+    """Authentication of environment commands (and signing of the vehicle's Acks and VehicleStatus)."""
+
+    authentication: str = "hmac"  # "hmac": paths.key_file is required and must be readable; "off": explicit, warned
+    command_window_s: float = 600.0  # a command's issue time must be within this of the modem's clock
+
+
+@dataclass(frozen=True)
 class DaemonConfig:
     path: Path
     modem: ModemConfig
@@ -114,6 +129,7 @@ class DaemonConfig:
     beacons: tuple  # BeaconSpec, by beacon id
     navigation: NavigationConfig
     paths: PathsConfig
+    security: SecurityConfig = SecurityConfig()
 
     def beacon(self, beacon_id: int) -> BeaconSpec | None:
         return next((b for b in self.beacons if b.beacon_id == beacon_id), None)
@@ -151,6 +167,8 @@ class _Reader:
             value = float(value)
         if not isinstance(value, kind) or (kind in (int, float) and isinstance(value, bool)):
             self.fail(name, f"must be {getattr(kind, '__name__', kind)}, got {value!r}")
+        if kind is float and not math.isfinite(value):
+            self.fail(name, f"must be a finite number, got {value!r}")
         if check is not None and not check(value):
             self.fail(name, f"{problem}, got {value!r}")
         return value
@@ -180,6 +198,23 @@ class _Reader:
 
 def _positive(v) -> bool:
     return v > 0
+
+
+def _within(low: float, high: float, low_open: bool = True):
+    """A check for a number in (low, high] (or [low, high] with low_open=False), and the problem it reports."""
+    check = (lambda v: low < v <= high) if low_open else (lambda v: low <= v <= high)
+    return check, f"must be in {'(' if low_open else '['}{low:g}, {high:g}]"
+
+
+def _numbers(r: "_Reader", name: str, value, count: int | None, bound: float, what: str) -> tuple:
+    """A list of finite numbers, each within +-bound (and `count` of them if given)."""
+    if not isinstance(value, list) or (count is not None and len(value) != count) or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        r.fail(name, f"must be {what}, got {value!r}")
+    bad = [v for v in value if not (math.isfinite(v) and abs(v) <= bound)]
+    if bad:
+        r.fail(name, f"values must be finite and within +-{bound:g}, got {bad[0]!r}")
+    return tuple(float(v) for v in value)
 
 
 def _read_toml(path: Path, depth: int = 0) -> dict:
@@ -213,8 +248,8 @@ def load_config(path: str | Path) -> DaemonConfig:
     path = Path(path)
     raw = _read_toml(path)
     top = _Reader(path, raw, "")
-    top.unknown({"modem", "environment", "ranging", "schedule", "beacon", "navigation", "paths"})
-    return DaemonConfig(
+    top.unknown({"modem", "environment", "ranging", "schedule", "beacon", "navigation", "paths", "security"})
+    config = DaemonConfig(
         path=path,
         modem=_modem(top.sub("modem", required=True)),
         environment=_environment(top.sub("environment", required=True)),
@@ -223,7 +258,26 @@ def load_config(path: str | Path) -> DaemonConfig:
         beacons=_beacons(path, raw.get("beacon", [])),
         navigation=_navigation(top.sub("navigation")),
         paths=_paths(top.sub("paths", required=True)),
+        security=_security(top.sub("security")),
     )
+    _check_across_tables(config)
+    return config
+
+
+def _check_across_tables(config: DaemonConfig) -> None:
+    """What no single table can check: depths above the bottom, a key file when authentication is on (with it off, a
+    key file a base file names is ignored, and the daemon's start warning says so)."""
+    bottom = config.environment.bottom_depth_m
+    for i, beacon in enumerate(config.beacons):
+        if beacon.depth_m > bottom:
+            raise ConfigError(config.path, f"beacon[{i}].depth_m", f"{beacon.depth_m:g} m is below the bottom"
+                                                                  f" (environment.bottom_depth_m = {bottom:g} m)")
+    if config.navigation.depth_m > bottom:
+        raise ConfigError(config.path, "navigation.depth_m", f"{config.navigation.depth_m:g} m is below the bottom"
+                                                             f" (environment.bottom_depth_m = {bottom:g} m)")
+    if config.security.authentication == "hmac" and config.paths.key_file is None:
+        raise ConfigError(config.path, "paths.key_file", 'is required while security.authentication = "hmac" (the'
+                                                         ' default); set authentication = "off" to run without one')
 
 
 def _modem(r: _Reader) -> ModemConfig:
@@ -243,7 +297,7 @@ def _modem(r: _Reader) -> ModemConfig:
 
 
 def _environment(r: _Reader) -> EnvironmentConfig:
-    r.unknown({"vo_dir", "initial_set", "initial_weights", "bottom_depth_m", "interpolation", "kde_margin"})
+    r.unknown({"vo_dir", "initial_set", "initial_weights", "bottom_depth_m", "interpolation", "kde_margin", "bad_state"})
     vo_dir_text = r.get("vo_dir", str)
     if vo_dir_text == "data":
         from ..fielddata import default_data_dir
@@ -251,16 +305,16 @@ def _environment(r: _Reader) -> EnvironmentConfig:
         vo_dir = default_data_dir()
     else:
         vo_dir = r.path_value("vo_dir")
-    weights = r.get("initial_weights", list, [])
-    if not all(isinstance(w, (int, float)) and not isinstance(w, bool) for w in weights):
-        r.fail("initial_weights", f"must be a list of numbers (m/s), got {weights!r}")
+    # Finite here; inside the set's KDE support is checked when the set is loaded (the daemon's start).
+    weights = _numbers(r, "initial_weights", r.get("initial_weights", list, []), None, 1000.0, "a list of numbers (m/s)")
     return EnvironmentConfig(
         vo_dir=vo_dir,
         initial_set=r.get("initial_set", str),
-        initial_weights=tuple(float(w) for w in weights),
-        bottom_depth_m=r.get("bottom_depth_m", float, 2680.0, _positive, "must be > 0 m"),
+        initial_weights=weights,
+        bottom_depth_m=r.get("bottom_depth_m", float, 2680.0, *_within(0.0, MAX_DEPTH_M)),
         interpolation=r.get("interpolation", str, "spline", lambda v: v in ("linear", "pchip", "spline"), "must be linear, pchip or spline"),
         kde_margin=r.get("kde_margin", float, 0.25, lambda v: 0 <= v <= 10, "must be 0..10"),
+        bad_state=r.get("bad_state", str, "refuse", lambda v: v in BAD_STATE, f"must be one of {BAD_STATE}"),
     )
 
 
@@ -269,18 +323,18 @@ def _ranging(r: _Reader) -> RangingConfig:
     return RangingConfig(
         budget_s=r.get("budget_s", float, 1.0, lambda v: 0 < v <= 60, "must be in (0, 60] s"),
         criterion=r.get("criterion", str, "nbc", lambda v: v in CRITERIA, f"must be one of {CRITERIA}"),
-        max_owtt_s=r.get("max_owtt_s", float, 4.0, _positive, "must be > 0 s"),
-        range_sigma_m=r.get("range_sigma_m", float, 3.0, _positive, "must be > 0 m"),
-        fallback_sigma_m=r.get("fallback_sigma_m", float, 15.0, _positive, "must be > 0 m"),
+        max_owtt_s=r.get("max_owtt_s", float, 4.0, *_within(0.0, 60.0)),
+        range_sigma_m=r.get("range_sigma_m", float, 3.0, *_within(0.0, 1000.0)),
+        fallback_sigma_m=r.get("fallback_sigma_m", float, 15.0, *_within(0.0, 10000.0)),
     )
 
 
 def _schedule(r: _Reader) -> ScheduleConfig:
     r.unknown({"cycle_s", "slot_s", "epoch_s", "own_slot"})
     s = ScheduleConfig(
-        cycle_s=r.get("cycle_s", float, 30.0, _positive, "must be > 0 s"),
+        cycle_s=r.get("cycle_s", float, 30.0, *_within(0.0, 3600.0)),
         slot_s=r.get("slot_s", float, 6.0, _positive, "must be > 0 s"),
-        epoch_s=r.get("epoch_s", float, 0.0),
+        epoch_s=r.get("epoch_s", float, 0.0, *_within(-1e10, 1e10, low_open=False)),
         own_slot=r.get("own_slot", int, None, lambda v: v >= 0, "must be >= 0"),
     )
     if s.slot_s > s.cycle_s:
@@ -297,14 +351,12 @@ def _beacons(path: Path, raw) -> tuple:
     for i, table in enumerate(raw):
         r = _Reader(path, table, f"beacon[{i}]")
         r.unknown({"id", "name", "position", "depth_m", "slot"})
-        position = r.get("position", list)
-        if len(position) != 2 or not all(isinstance(v, (int, float)) for v in position):
-            r.fail("position", f"must be [x_m, y_m], got {position!r}")
+        position = _numbers(r, "position", r.get("position", list), 2, MAX_OFFSET_M, "[x_m, y_m]")
         b = BeaconSpec(
             beacon_id=r.get("id", int, ..., lambda v: 0 <= v <= 127, "must be 0..127"),
             name=r.get("name", str, f"beacon{i}"),
-            x_m=float(position[0]), y_m=float(position[1]),
-            depth_m=r.get("depth_m", float, ..., lambda v: v >= 0, "must be >= 0 m"),
+            x_m=position[0], y_m=position[1],
+            depth_m=r.get("depth_m", float, ..., *_within(0.0, MAX_DEPTH_M, low_open=False)),
             slot=r.get("slot", int, ..., lambda v: v >= 0, "must be >= 0"),
         )
         if b.beacon_id in seen:
@@ -318,20 +370,20 @@ def _navigation(r: _Reader) -> NavigationConfig:
     r.unknown({"depth_source", "depth_m", "status_interval_s", "initial_position", "initial_sigma_m", "process_noise_mps2", "gate_chi2",
                "velocity_source", "velocity_sigma_mps", "velocity_max_skew_s"})
     initial = r.get("initial_position", list, None)
-    if initial is not None and (len(initial) != 2 or not all(isinstance(v, (int, float)) for v in initial)):
-        r.fail("initial_position", f"must be [x_m, y_m], got {initial!r}")
+    if initial is not None:
+        initial = _numbers(r, "initial_position", initial, 2, MAX_OFFSET_M, "[x_m, y_m]")
     return NavigationConfig(
         depth_source=r.get("depth_source", str, "fixed", lambda v: v in DEPTH_SOURCES, f"must be one of {DEPTH_SOURCES}"),
-        depth_m=r.get("depth_m", float, 50.0, lambda v: v >= 0, "must be >= 0 m"),
-        status_interval_s=r.get("status_interval_s", float, 60.0, _positive, "must be > 0 s"),
-        initial_position_m=tuple(float(v) for v in initial) if initial is not None else None,
-        initial_sigma_m=r.get("initial_sigma_m", float, 10.0, _positive, "must be > 0 m"),
-        process_noise_mps2=r.get("process_noise_mps2", float, 0.01, _positive, "must be > 0"),
-        gate_chi2=r.get("gate_chi2", float, 9.0, _positive, "must be > 0"),
+        depth_m=r.get("depth_m", float, 50.0, *_within(0.0, MAX_DEPTH_M, low_open=False)),
+        status_interval_s=r.get("status_interval_s", float, 60.0, *_within(0.0, 86400.0)),
+        initial_position_m=initial,
+        initial_sigma_m=r.get("initial_sigma_m", float, 10.0, *_within(0.0, 1e5)),
+        process_noise_mps2=r.get("process_noise_mps2", float, 0.01, *_within(0.0, 10.0)),
+        gate_chi2=r.get("gate_chi2", float, 9.0, *_within(0.0, 1e4)),
         velocity_source=r.get("velocity_source", str, "socket", lambda v: v in VELOCITY_SOURCES,
                               f"must be one of {VELOCITY_SOURCES}"),
-        velocity_sigma_mps=r.get("velocity_sigma_mps", float, 0.05, _positive, "must be > 0 m/s"),
-        velocity_max_skew_s=r.get("velocity_max_skew_s", float, 5.0, _positive, "must be > 0 s"),
+        velocity_sigma_mps=r.get("velocity_sigma_mps", float, 0.05, *_within(0.0, 10.0)),
+        velocity_max_skew_s=r.get("velocity_max_skew_s", float, 5.0, *_within(0.0, 3600.0)),
     )
 
 
@@ -343,4 +395,14 @@ def _paths(r: _Reader) -> PathsConfig:
         key_file=r.path_value("key_file", None),
         socket=r.path_value("socket", None),
         status_socket=r.path_value("status_socket", None),
+    )
+
+
+def _security(r: _Reader) -> SecurityConfig:
+    r.unknown({"authentication", "command_window_s"})
+    return SecurityConfig(
+        authentication=r.get("authentication", str, "hmac", lambda v: v in AUTHENTICATION,
+                             f"must be one of {AUTHENTICATION}"),
+        # Under half a day: the wire carries the time of day, resolved to the day nearest the vehicle's clock.
+        command_window_s=r.get("command_window_s", float, 600.0, *_within(0.0, 43200.0)),
     )

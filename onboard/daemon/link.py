@@ -28,6 +28,7 @@ from collections.abc import Callable
 import serial
 
 from .events import Event
+from .instance import flock_holder
 from .session import ModemSession, Priority
 
 MAX_PENDING_WRITE_BYTES = 64 * 1024  # what a stalled port may hold back before the oldest bytes are dropped
@@ -43,6 +44,8 @@ class SerialLink:
         self.read_size = read_size
         self.counters: Counter = Counter({"opens": 0, "open_failures": 0, "losses": 0, "write_bytes_dropped": 0})
         self.last_error = ""
+        self.device_busy = False  # the last open failed because another process holds the port
+        self.busy_holder: int | None = None  # that process's PID, where the kernel's lock table tells
         self._port: serial.SerialBase | None = None
         self._next_open = clock()
         self._pending = bytearray()
@@ -145,9 +148,13 @@ class SerialLink:
         except (serial.SerialException, OSError, ValueError) as exc:
             self.counters["open_failures"] += 1
             self.last_error = f"open {self.url}: {exc}"
+            # pyserial's words when another process holds the port's flock (exclusive=True)
+            self.busy_holder = flock_holder(self.url) if "exclusively lock" in str(exc) else None
+            self.device_busy = "exclusively lock" in str(exc)
             self._next_open = now + self.reopen_interval_s
             return []
         self._port = port
+        self.device_busy, self.busy_holder = False, None
         self._pending.clear()
         self.counters["opens"] += 1
         return self.session.connected(now)

@@ -27,28 +27,41 @@ import socket
 from collections.abc import Callable
 from pathlib import Path
 
+from .instance import check_socket_free
 from .jsonlog import jsonable
 
-__all__ = ["JsonLineServer", "StatusServer", "query_status"]
+__all__ = ["JsonLineServer", "StatusServer", "StatusReplyError", "query_status"]
 
 
-def _listen(path: Path) -> socket.socket:
+def _listen(path: Path) -> tuple[socket.socket, int]:
+    """A listening socket at `path` and the inode it was bound to. A socket file nobody answers on (a crashed run's)
+    is replaced; one a live process listens on raises `InstanceError` and is left alone."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    check_socket_free(path)
     if path.exists() or path.is_symlink():
-        path.unlink()  # a stale socket from a crashed run
+        path.unlink()
     sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     sock.bind(str(path))
     sock.listen(8)
     sock.setblocking(False)
-    return sock
+    return sock, os.stat(path).st_ino
+
+
+def _unlink_if_ours(path: Path, inode: int) -> None:
+    """Remove the socket file only if it is still the one we bound: never another process's."""
+    try:
+        if os.stat(path).st_ino == inode:
+            os.unlink(path)
+    except OSError:
+        pass
 
 
 class JsonLineServer:
     def __init__(self, path: Path, max_buffer_bytes: int = 1 << 20, max_line_bytes: int = 4096,
                  on_bad_line: Callable[[str, bytes], None] | None = None):
         self.path = Path(path)
-        self.sock = _listen(self.path)
+        self.sock, self._inode = _listen(self.path)
         self.max_buffer_bytes, self.max_line_bytes = max_buffer_bytes, max_line_bytes
         self.on_bad_line = on_bad_line
         self.clients: dict[socket.socket, dict] = {}
@@ -159,10 +172,7 @@ class JsonLineServer:
         for sock in list(self.clients):
             self._drop(sock)
         self.sock.close()
-        try:
-            self.path.unlink()
-        except OSError:
-            pass
+        _unlink_if_ours(self.path, self._inode)
 
 
 class StatusServer:
@@ -170,7 +180,7 @@ class StatusServer:
 
     def __init__(self, path: Path, report):
         self.path, self.report = Path(path), report
-        self.sock = _listen(self.path)
+        self.sock, self._inode = _listen(self.path)
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -190,14 +200,15 @@ class StatusServer:
 
     def close(self) -> None:
         self.sock.close()
-        try:
-            os.unlink(self.path)
-        except OSError:
-            pass
+        _unlink_if_ours(self.path, self._inode)
+
+
+class StatusReplyError(ValueError):
+    """What came back on a status socket is no health report (another program listens there, or it was cut)."""
 
 
 def query_status(path: Path, timeout_s: float = 2.0) -> dict:
-    """Read one health report from a daemon's status socket."""
+    """Read one health report from a daemon's status socket; `StatusReplyError` if the answer is no JSON object."""
     with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as sock:
         sock.settimeout(timeout_s)
         sock.connect(str(path))
@@ -207,4 +218,10 @@ def query_status(path: Path, timeout_s: float = 2.0) -> dict:
             if not chunk:
                 break
             data += chunk
-    return json.loads(data)
+    try:
+        report = json.loads(data)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise StatusReplyError(f"{path}: the answer is not a health report ({len(data)} bytes, not JSON: {exc})") from None
+    if not isinstance(report, dict):
+        raise StatusReplyError(f"{path}: the answer is a JSON {type(report).__name__}, not a health report")
+    return report

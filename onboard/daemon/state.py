@@ -9,17 +9,23 @@ Validation order (the first failure is the Ack's result):
   2. BAD_AUTHENTICATION   a key is configured and the frame's HMAC tag is missing or wrong;
   3. MALFORMED            the frame does not decode, disagrees with the given values, or repeats an EOF / level;
   4. UNKNOWN_SET          the EOF-set id names no loaded VO file;
-  5. STALE_SEQUENCE       the sequence is not after the applied one (RFC 1982 serial arithmetic on 8 bits);
+  5. STALE_SEQUENCE       the command's issue time is outside `command_window_s` of the vehicle's clock, or its
+                          (time, sequence) is not after the last accepted command's (the replay mark), or it was
+                          issued before this daemon started while no replay mark survived (`not_before_s`);
   6. OUT_OF_BOUNDS        an EOF index or level is not in the set, or a weight lies outside the KDE support
                           widened by `kde_margin` (see `weight_bounds`);
   7. BUSY                 the new state could not be written (disk error): nothing changed, the sender may retry;
   8. ACCEPTED             written to disk, then returned.
 
-One sequence for the three commands: they all change the same state, so a command must be newer than the last
-applied one whatever its type (stricter than the codec's `ReplayGuard`, which keys by message name; the
-sequence here is persisted, so a replay is refused after a restart too). A retransmission of exactly the applied
-command (same sequence, same content) is re-acknowledged ACCEPTED with `changed=False`, because its first Ack may
-have been lost in the water.
+Replay protection: one mark for the three commands, the (issue time, sequence) of the last accepted one: they all
+change the same state, so a command must be newer than the last applied one whatever its type. Newer means a later
+issue time, or the same second and a later sequence (RFC 1982 on 8 bits). The time decides because the 8-bit
+sequence alone repeats: 128 commands on, an old frame would be "newer" again. The tag binds the full issue time
+(codec/bits/auth.py), so an old frame cannot pass as a new one by re-expanding its time of day. The mark is saved
+with the state; when no mark survives (state files lost, or never written) `not_before_s` (the daemon's start) stands
+in for it, so a recording made before the start is refused. A retransmission of exactly the applied command (same
+sequence, same content) is re-acknowledged ACCEPTED with `changed=False`, because its first Ack may have been lost
+in the water.
 
 Authentication: decode command frames with a Codec *without* an authenticator (`decode_one`: the tag follows
 the message), or give the raw frame to `handle_frame`. The keeper checks the tag itself and keeps the sequence,
@@ -34,7 +40,8 @@ import json
 import logging
 import math
 import os
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
 from pathlib import Path
 from types import MappingProxyType
 
@@ -44,7 +51,7 @@ from codec.messages import load_project_messages
 
 from ..ocean import VirtualOcean, weights_hash16
 from onboard.acoustics.errors import AcousticsError
-from onboard.acoustics.vofile import EofSet, read_vo_file
+from onboard.acoustics.vofile import EofSet, is_other_netcdf, read_vo_file
 
 __all__ = [
     "ACK_RESULTS",
@@ -54,6 +61,8 @@ __all__ = [
     "SEQUENCE_MODULUS",
     "StateError",
     "StateFileError",
+    "StateResumeError",
+    "BAD_STATE_POLICIES",
     "EofSetDirectoryError",
     "EnvironmentState",
     "StateStore",
@@ -73,6 +82,7 @@ COMMAND_MESSAGES = ("EnvironmentSelect", "EnvironmentUpdate", "EnvironmentBaseOf
 WEIGHT_RESOLUTION_MPS = 0.001  # EofWeight.weight on the wire; tests check it against the schema
 OFFSET_RESOLUTION_MPS = 0.01  # LevelOffset.offset on the wire
 SEQUENCE_MODULUS = 256  # the 8-bit `sequence` field
+BAD_STATE_POLICIES = ("refuse", "previous", "config")  # what to start from when the saved state fails its check
 DEFAULT_KDE_MARGIN = 0.1  # fraction of each EOF's KDE grid width allowed beyond either end (see weight_bounds)
 
 
@@ -87,6 +97,11 @@ class StateFileError(StateError):
         super().__init__(f"{path}: {problem}")
         self.path = Path(path)
         self.problem = problem
+
+
+class StateResumeError(StateError):
+    """The saved state failed its check and the configuration (``bad_state = "refuse"``) does not allow starting
+    from anything else; the message names the file, the problem and the choices."""
 
 
 class EofSetDirectoryError(StateError):
@@ -131,7 +146,8 @@ class EnvironmentState:
     `weights` are m/s, one per EOF of the set, quantised to the wire's 0.001 m/s; `base_offsets` maps a 0-based
     depth level of the set to an offset in m/s (0.01 m/s), empty for the file's own baseval. `changed_at_s` is the
     UTC time (s since the epoch) of the change, `changed_by` what made it ("config" or the message name) and
-    `command_digest` identifies the applied command so that its retransmission can be re-acknowledged.
+    `command_digest` identifies the applied command so that its retransmission can be re-acknowledged;
+    (`command_time_s`, `sequence`) is the replay mark, None until a command has been applied.
     """
 
     eof_set_id: int
@@ -141,6 +157,7 @@ class EnvironmentState:
     changed_at_s: float = 0.0
     changed_by: str = "config"
     command_digest: str = ""
+    command_time_s: float | None = None  # the applied command's own issue time (modem UTC): the replay mark's time
 
     def __post_init__(self) -> None:
         weights = tuple(_quantise(float(w), WEIGHT_RESOLUTION_MPS) for w in self.weights)
@@ -155,6 +172,10 @@ class EnvironmentState:
         object.__setattr__(self, "weights", weights)
         object.__setattr__(self, "base_offsets", MappingProxyType(dict(sorted(offsets.items()))))
         object.__setattr__(self, "sequence", None if self.sequence is None else int(self.sequence))
+        if self.command_time_s is not None:
+            if not math.isfinite(float(self.command_time_s)):
+                raise StateError(f"command_time_s must be finite, got {self.command_time_s}")
+            object.__setattr__(self, "command_time_s", float(self.command_time_s))
 
     @property
     def weights_hash(self) -> int:
@@ -164,14 +185,15 @@ class EnvironmentState:
         return {"eof_set_id": self.eof_set_id, "weights": list(self.weights),
                 "base_offsets": [[level, offset] for level, offset in self.base_offsets.items()],
                 "sequence": self.sequence, "changed_at_s": self.changed_at_s, "changed_by": self.changed_by,
-                "command_digest": self.command_digest}
+                "command_digest": self.command_digest, "command_time_s": self.command_time_s}
 
     @classmethod
     def from_json(cls, data: dict) -> "EnvironmentState":
         return cls(eof_set_id=data["eof_set_id"], weights=tuple(data["weights"]),
                    base_offsets={int(level): offset for level, offset in data["base_offsets"]},
                    sequence=data["sequence"], changed_at_s=float(data["changed_at_s"]),
-                   changed_by=str(data["changed_by"]), command_digest=str(data["command_digest"]))
+                   changed_by=str(data["changed_by"]), command_digest=str(data["command_digest"]),
+                   command_time_s=data.get("command_time_s"))
 
     def describe(self) -> str:
         seq = "-" if self.sequence is None else str(self.sequence)
@@ -199,29 +221,38 @@ class StateStore:
 
     `save` is atomic: the new content goes to a temp file that is flushed and fsynced, renamed over the old one,
     and the directory is fsynced, so after a crash the file holds the old state or the new one, never a mix.
-    Before that, the current good file is copied (atomically too) to the previous copy, so that if the current
-    one is ever found corrupt (bit rot, a file system without ordered writes) `load` falls back to it and says so
-    in `recovered_from`. Each file carries a SHA-256 of its state, checked on load.
+    Before that, the current good file is copied (atomically too) to the previous copy.
+
+    Integrity: with a `key` (the one that authenticates commands) each file carries an HMAC-SHA256 of its state, so
+    nobody with write access to the disk but without the key can plant a state; without a key, a SHA-256 (which
+    catches corruption, not tampering). A file is only good if it carries the kind of check the store expects.
+    `load` never falls back on its own: a current file that fails its check raises, and the keeper decides
+    (``[environment] bad_state``) whether the previous copy (`load_previous`) or the configuration is used instead.
     """
 
     FILE_NAME = "environment.json"
     PREVIOUS_NAME = "environment.prev.json"
 
-    def __init__(self, directory: Path | str):
+    def __init__(self, directory: Path | str, key: bytes | None = None):
         self.directory = Path(directory)
         self.path = self.directory / self.FILE_NAME
         self.previous_path = self.directory / self.PREVIOUS_NAME
-        self.recovered_from: StateFileError | None = None
+        self.key = key
 
-    @staticmethod
-    def _encode(state: EnvironmentState) -> bytes:
+    def _check_value(self, body) -> tuple[str, str]:
+        """(name, value) of the check this store writes and requires for a state body."""
+        canonical = json.dumps(body, sort_keys=True).encode()
+        if self.key is not None:
+            return "hmac_sha256", hmac.new(self.key, canonical, hashlib.sha256).hexdigest()
+        return "sha256", hashlib.sha256(canonical).hexdigest()
+
+    def _encode(self, state: EnvironmentState) -> bytes:
         body = state.to_json()
-        digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
-        return (json.dumps({"format": _FORMAT, "version": _FORMAT_VERSION, "state": body, "sha256": digest},
+        name, value = self._check_value(body)
+        return (json.dumps({"format": _FORMAT, "version": _FORMAT_VERSION, "state": body, name: value},
                            indent=1) + "\n").encode()
 
-    @staticmethod
-    def _decode(path: Path, data: bytes) -> EnvironmentState:
+    def _decode(self, path: Path, data: bytes) -> EnvironmentState:
         try:
             document = json.loads(data.decode("utf-8"))
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -231,12 +262,17 @@ class StateStore:
         if document.get("version") != _FORMAT_VERSION:
             raise StateFileError(path, f"format version {document.get('version')!r}, this software reads {_FORMAT_VERSION}")
         body = document.get("state")
-        digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
-        if document.get("sha256") != digest:
-            raise StateFileError(path, "checksum does not match its content (corrupt)")
+        name, value = self._check_value(body)
+        if name not in document:
+            has = "an HMAC (written with a key)" if "hmac_sha256" in document else "only an unkeyed SHA-256"
+            want = "the configured key's HMAC" if self.key is not None else "a SHA-256, and no key is configured"
+            raise StateFileError(path, f"carries {has}; this daemon requires {want}")
+        if not hmac.compare_digest(str(document[name]), value):
+            raise StateFileError(path, "HMAC does not match its content (tampered, corrupt, or written with another key)"
+                                 if self.key is not None else "checksum does not match its content (corrupt)")
         try:
             return EnvironmentState.from_json(body)
-        except (KeyError, TypeError, ValueError, StateError) as exc:
+        except (KeyError, TypeError, ValueError, AttributeError, StateError) as exc:
             raise StateFileError(path, f"state content is invalid ({type(exc).__name__}: {exc})") from None
 
     def _read(self, path: Path) -> EnvironmentState | None:
@@ -249,33 +285,16 @@ class StateStore:
         return self._decode(path, data)
 
     def load(self) -> EnvironmentState | None:
-        """The saved state; None if nothing was ever saved. Raises `StateFileError` if neither copy is good."""
-        self.recovered_from = None
-        try:
-            state = self._read(self.path)
-        except StateFileError as exc:
-            previous = self._read_previous_or_raise(exc)
-            self.recovered_from = exc
-            log.error("environment state %s is corrupt (%s); using the previous copy %s", self.path, exc.problem,
-                      self.previous_path, extra={"event": "state_recovered", "path": str(self.path)})
-            return previous
+        """The saved state; None if nothing was ever saved. Raises `StateFileError` if the current file fails its
+        check, or is missing while a previous copy exists (save never removes it: someone did)."""
+        state = self._read(self.path)
         if state is None and self.previous_path.exists():
-            # Only someone deleting the file leads here (save never removes it): say so, and use what we have.
-            previous = self._read_previous_or_raise(StateFileError(self.path, "missing"))
-            self.recovered_from = StateFileError(self.path, "missing while the previous copy exists")
-            log.error("environment state %s is missing; using the previous copy", self.path,
-                      extra={"event": "state_recovered", "path": str(self.path)})
-            return previous
+            raise StateFileError(self.path, f"missing, while the previous copy {self.previous_path.name} exists")
         return state
 
-    def _read_previous_or_raise(self, cause: StateFileError) -> EnvironmentState:
-        try:
-            previous = self._read(self.previous_path)
-        except StateFileError as exc:
-            raise StateFileError(cause.path, f"{cause.problem}; previous copy also unusable: {exc.problem}") from None
-        if previous is None:
-            raise cause
-        return previous
+    def load_previous(self) -> EnvironmentState | None:
+        """The copy saved before the current one; None if there is none. Raises `StateFileError` if it is bad."""
+        return self._read(self.previous_path)
 
     def _write_atomic(self, path: Path, data: bytes) -> None:
         temp = path.with_name(path.name + ".tmp")
@@ -316,6 +335,10 @@ def load_eof_sets(directory: Path | str) -> dict[int, EofSet]:
         try:
             eof_set = read_vo_file(path)
         except AcousticsError as exc:
+            if is_other_netcdf(path):
+                log.info("%s is not a VO file (none of its variables): ignored", path,
+                         extra={"event": "vo_file_ignored", "path": str(path)})
+                continue
             log.error("skipping VO file %s: %s", path, exc, extra={"event": "vo_file_skipped", "path": str(path)})
             continue
         set_id = eof_set.set_id
@@ -381,17 +404,27 @@ class EnvironmentKeeper:
     """
 
     def __init__(self, eof_sets: dict[int, EofSet], store: StateStore, authenticator: Authenticator | None = None,
-                 kde_margin: float = DEFAULT_KDE_MARGIN, initial: EnvironmentState | None = None):
+                 kde_margin: float = DEFAULT_KDE_MARGIN, initial: EnvironmentState | None = None,
+                 bad_state: str = "refuse", command_window_s: float | None = None):
         if not eof_sets:
             raise StateError("no EOF sets loaded: the keeper has no environment to keep")
         if not (math.isfinite(kde_margin) and kde_margin >= 0):
             raise StateError(f"kde_margin must be a finite fraction >= 0, got {kde_margin}")
+        if bad_state not in BAD_STATE_POLICIES:
+            raise StateError(f"bad_state must be one of {BAD_STATE_POLICIES}, got {bad_state!r}")
+        if command_window_s is not None and not (math.isfinite(command_window_s) and command_window_s > 0):
+            raise StateError(f"command_window_s must be a finite number of seconds > 0, got {command_window_s}")
         self.eof_sets = dict(eof_sets)
         self.store = store
         self.authenticator = authenticator
         self.kde_margin = kde_margin
+        self.bad_state = bad_state
+        self.command_window_s = command_window_s
         self.codec = Codec(load_project_messages())  # no authenticator: the keeper checks tags itself
         self.resume_problem: str = ""  # why the saved state could not be resumed as is (empty if it was)
+        self.state_source: str = ""  # which state the keeper started from, and why
+        # Commands issued before this instant are refused while no replay mark exists (see the module docstring).
+        self.not_before_s: float | None = None
         self.state = self._starting_state(initial)
 
     # -- start-up
@@ -404,41 +437,81 @@ class EnvironmentKeeper:
             initial = EnvironmentState(set_id, (0.0,) * eof_set.num_eofs)
         try:
             saved = self.store.load()
-        except StateFileError as exc:
-            saved = None
-            self.resume_problem = str(exc)
-            log.error("cannot resume the environment state: %s; starting from the configured one", exc,
-                      extra={"event": "state_resume_failed", "path": str(exc.path)})
-        if saved is not None:
-            try:
+            if saved is not None:
                 self._check_consistent(saved, f"saved state {self.store.path}")
-            except StateError as exc:
-                self.resume_problem = str(exc)
-                if initial is None:
-                    raise
-                log.error("%s; starting from the configured set, keeping sequence %s", exc, saved.sequence,
-                          extra={"event": "state_resume_failed"})
-                return replace(initial, sequence=saved.sequence)  # a replay stays stale after this fallback
-            if self.store.recovered_from is not None:
-                self.resume_problem = str(self.store.recovered_from)
-            log.info("resumed environment: %s", saved.describe(), extra={"event": "state_resumed", **saved.to_json()})
+        except StateError as exc:  # StateFileError included
+            return self._after_bad_state(str(exc), initial)
+        if saved is not None:
+            self.state_source = f"saved state {self.store.path}"
+            log.info("resumed environment from %s: %s", self.store.path, saved.describe(),
+                     extra={"event": "state_resumed", **saved.to_json()})
             return saved
         if initial is None:
             raise StateError(f"no saved state in {self.store.directory} and no initial state given, with"
                              f" {len(self.eof_sets)} EOF sets loaded: cannot choose one")
+        self.state_source = "configuration (no saved state)"
         log.info("starting environment: %s", initial.describe(), extra={"event": "state_initial", **initial.to_json()})
         return initial
 
+    def _after_bad_state(self, problem: str, initial: EnvironmentState | None) -> EnvironmentState:
+        """The saved state failed its check: refuse, or take what `bad_state` names, loudly (never silently)."""
+        self.resume_problem = problem
+        previous = self.store.previous_path
+        if self.bad_state == "previous":
+            try:
+                state = self.store.load_previous()
+                if state is not None:
+                    self._check_consistent(state, f"previous copy {previous}")
+            except StateError as exc:
+                raise StateResumeError(f"cannot resume the environment: {problem}; and the previous copy is"
+                                       f" unusable too: {exc}") from None
+            if state is None:
+                raise StateResumeError(f"cannot resume the environment: {problem}; and there is no previous copy"
+                                       f" {previous}")
+            self.state_source = f"previous copy {previous}, because {problem}"
+        elif self.bad_state == "config" and initial is not None:
+            state = initial
+            self.state_source = f"configuration, because {problem}"
+        else:
+            raise StateResumeError(
+                f"cannot resume the environment: {problem}. Nothing was started from it. Inspect the file; to start"
+                f" anyway set [environment] bad_state = \"previous\" (use {previous}, the state before the last"
+                " accepted command, whose Ack is then undone) or \"config\" (the configured initial state; commands"
+                " issued before this start are then refused)")
+        log.error("environment state not resumed: %s; starting from the %s", problem, self.state_source,
+                  extra={"event": "state_resume_failed", "problem": problem, "source": self.state_source})
+        return state
+
     def _check_consistent(self, state: EnvironmentState, what: str) -> None:
+        """Refuse a state no command could have made: unknown set, wrong weight count, a weight outside the KDE
+        support (+ margin), a base offset at no level of the set or outside the wire's bounds."""
         eof_set = self.eof_sets.get(state.eof_set_id)
         if eof_set is None:
             raise StateError(f"{what}: EOF set 0x{state.eof_set_id:08x} is not loaded"
                              f" (loaded: {', '.join(f'0x{i:08x}' for i in sorted(self.eof_sets))})")
         if len(state.weights) != eof_set.num_eofs:
             raise StateError(f"{what}: {len(state.weights)} weights for a set of {eof_set.num_eofs} EOFs")
+        for index, (weight, (low, high)) in enumerate(zip(state.weights, weight_bounds(eof_set, self.kde_margin)), 1):
+            if not low <= weight <= high:
+                raise StateError(f"{what}: EOF {index} weight {weight:.3f} m/s outside {low:.3f}..{high:.3f}"
+                                 f" (KDE support + {self.kde_margin:g} of its width)")
         bad = [level for level in state.base_offsets if not 0 <= level < eof_set.num_depth]
         if bad:
             raise StateError(f"{what}: base offset levels {bad} outside the set's {eof_set.num_depth} levels")
+        low, high = self._offset_bounds()
+        for level, offset in state.base_offsets.items():
+            if not low <= offset <= high:
+                raise StateError(f"{what}: base offset {offset:.2f} m/s at level {level} outside {low:g}..{high:g} m/s"
+                                 " (what an EnvironmentBaseOffset can carry)")
+
+    def _offset_bounds(self) -> tuple[float, float]:
+        offset = next(f for f in self.codec.schema("LevelOffset").fields if f.name == "offset")
+        return float(offset.codec.low), float(offset.codec.high)
+
+    def set_not_before(self, utc_s: float) -> None:
+        """The daemon's start in the modem's clock: while no replay mark exists, older commands are refused."""
+        if self.not_before_s is None and math.isfinite(utc_s):
+            self.not_before_s = float(utc_s)
 
     # -- commands
 
@@ -504,11 +577,11 @@ class EnvironmentKeeper:
             raise _Reject("MALFORMED", f"frame does not decode: {exc}") from None
         if self.authenticator is not None:
             tag_bytes = self.authenticator.tag_bytes
-            end = decoded.size + tag_bytes
-            if len(raw_frame) < end:
+            if len(raw_frame) < decoded.size + tag_bytes:
                 raise _Reject("BAD_AUTHENTICATION", f"frame has no complete {tag_bytes}-byte authentication tag")
-            if not hmac.compare_digest(self.authenticator.sign(raw_frame[:decoded.size]), raw_frame[:end]):
-                raise _Reject("BAD_AUTHENTICATION", "authentication tag does not match (wrong key or corrupted frame)")
+            if not self.authenticator.tag_matches(raw_frame, decoded.size, self.codec.schema(decoded.name), decoded.values):
+                raise _Reject("BAD_AUTHENTICATION", "authentication tag does not match (wrong key, corrupted frame, or"
+                                                    " a recording replayed on another day)")
         if decoded.name != message_name or _digest(decoded.name, decoded.values) != _digest(message_name, values):
             raise _Reject("MALFORMED", f"the values given for {message_name} are not those of the frame ({decoded.name})")
 
@@ -533,11 +606,15 @@ class EnvironmentKeeper:
         if eof_set is None:
             raise _Reject("UNKNOWN_SET", f"EOF set 0x{set_id:08x} is not loaded"
                                          f" (loaded: {', '.join(f'0x{i:08x}' for i in sorted(self.eof_sets))})")
+        issued_s = values.get("time")
+        if isinstance(issued_s, bool) or not isinstance(issued_s, (int, float)) or not math.isfinite(issued_s):
+            raise _Reject("MALFORMED", f"{message_name} needs a finite issue time, got {issued_s!r}")
+        issued_s = float(issued_s)
+        self._check_window(issued_s, now_s)
         digest = _digest(message_name, values)
         if sequence == self.state.sequence and digest == self.state.command_digest:
             return None, f"sequence {sequence} is the applied command; acknowledged again, nothing changed"
-        if not sequence_is_newer(sequence, self.state.sequence):
-            raise _Reject("STALE_SEQUENCE", f"sequence {sequence} is not after the applied {self.state.sequence}")
+        self._check_newer(sequence, issued_s)
         same_set = set_id == self.state.eof_set_id
         weights = list(self.state.weights) if same_set else [0.0] * eof_set.num_eofs
         offsets = dict(self.state.base_offsets) if same_set else {}
@@ -566,5 +643,29 @@ class EnvironmentKeeper:
             offsets = {item["level"]: item["offset"] for item in items}
             reason = f"base offsets at {len(offsets)} levels of set 0x{set_id:08x}, weights zero" if offsets else \
                 f"base profile of set 0x{set_id:08x} restored, weights zero"
-        new_state = EnvironmentState(set_id, tuple(weights), offsets, sequence, float(now_s), message_name, digest)
+        new_state = EnvironmentState(set_id, tuple(weights), offsets, sequence, float(now_s), message_name, digest,
+                                     issued_s)
         return new_state, reason
+
+    def _check_window(self, issued_s: float, now_s: float) -> None:
+        if self.command_window_s is not None and abs(issued_s - now_s) > self.command_window_s:
+            raise _Reject("STALE_SEQUENCE", f"issued at {_utc_text(issued_s)}, {issued_s - now_s:+.0f} s from the"
+                                            f" vehicle's clock (accepted within {self.command_window_s:g} s)")
+
+    def _check_newer(self, sequence: int, issued_s: float) -> None:
+        """(issue time, sequence) after the replay mark; with no mark, not before the daemon's start."""
+        mark_s, mark_sequence = self.state.command_time_s, self.state.sequence
+        if mark_s is not None:
+            if issued_s > mark_s or (issued_s == mark_s and sequence_is_newer(sequence, mark_sequence)):
+                return
+            raise _Reject("STALE_SEQUENCE", f"(time {_utc_text(issued_s)}, sequence {sequence}) is not after the last"
+                                            f" accepted (time {_utc_text(mark_s)}, sequence {mark_sequence})")
+        if self.not_before_s is not None and issued_s < self.not_before_s:
+            raise _Reject("STALE_SEQUENCE", f"issued at {_utc_text(issued_s)}, before this daemon started"
+                                            f" ({_utc_text(self.not_before_s)}) and no replay mark survived")
+        if not sequence_is_newer(sequence, mark_sequence):
+            raise _Reject("STALE_SEQUENCE", f"sequence {sequence} is not after the applied {mark_sequence}")
+
+
+def _utc_text(utc_s: float) -> str:
+    return datetime.fromtimestamp(utc_s, timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")

@@ -324,12 +324,15 @@ def _await_ack(console, link, prepared: Prepared, vehicle: int, sequence: int, s
     timeout = console.options.ack_timeout_s
     message_id = console.builder.plain.schema(prepared.name).id
     try:
-        ack = link.wait_ack(vehicle, message_id, sequence, since, timeout)
+        ack = link.wait_ack(vehicle, message_id, sequence, since, timeout,
+                            authenticated_only=console.builder.key is not None)
     except KeyboardInterrupt:
         raise AckTimeout(f"stopped waiting for the Ack of {prepared.name} sequence {sequence}; it was sent once and"
                          " not resent (`send` sends it again as a new sequence, after asking)", sequence) from None
     if ack is None:
-        raise AckTimeout(f"no Ack from vehicle {vehicle} for {prepared.name} sequence {sequence} within {timeout:g} s."
+        unverified = link.counters["unverified Acks ignored"]
+        forged = f" ({unverified} Ack(s) without a valid tag were ignored)" if unverified else ""
+        raise AckTimeout(f"no Ack from vehicle {vehicle} for {prepared.name} sequence {sequence} within {timeout:g} s{forged}."
                          " It was transmitted once and NOT resent; `send` transmits it again as a new sequence"
                          " (after asking).", sequence)
     return ack
@@ -355,7 +358,7 @@ def cmd_send(console, words):
                       f" {console.options.ack_timeout_s:g} s for the Ack (Ctrl-C stops waiting)")
     ack = _await_ack(console, link, prepared, vehicle, sequence, since)
     result = ack.values["result"]
-    trust = "" if ack.authenticated or console.builder.key is None else " (the Ack carried no valid tag)"
+    trust = "" if ack.authenticated or console.builder.key is not None else " (no key: the Ack is unverified)"
     if result != "ACCEPTED":
         hint = f"; {REJECTION_HINTS[result]}" if result in REJECTION_HINTS else ""
         raise Rejected(f"vehicle {vehicle} rejected {prepared.name} sequence {sequence}: {result}{trust}{hint}",

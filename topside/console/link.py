@@ -234,14 +234,23 @@ class ModemLink:
                 time.sleep(1.0)  # let a cycle of another host on this modem (the camp's beacon) finish
         raise LinkError(f"the modem did not send the frame in {retries + 1} attempts: " + "; ".join(reasons))
 
-    def wait_ack(self, src: int, acked_id: int, sequence: int, since: int, timeout_s: float) -> Received | None:
-        """The first Ack from modem `src` for (message id, sequence) heard since `since`, or None after `timeout_s`."""
+    def wait_ack(self, src: int, acked_id: int, sequence: int, since: int, timeout_s: float,
+                 authenticated_only: bool = False) -> Received | None:
+        """The first Ack from modem `src` for (message id, sequence) heard since `since`, or None after `timeout_s`.
+        With `authenticated_only` (the console has a key), an Ack without a valid tag is no answer: anyone with a
+        modem could forge it. It is counted ("unverified Acks ignored") and the wait goes on."""
         found: list[Received] = []
+        ignored: set[int] = set()
 
         def match() -> bool:
             for item in self.received:
                 if item.index >= since and item.src == src and item.name == "Ack" \
                         and item.values.get("acked_id") == acked_id and item.values.get("acked_sequence") == sequence:
+                    if authenticated_only and not item.authenticated:
+                        if item.index not in ignored:
+                            ignored.add(item.index)
+                            self.counters["unverified Acks ignored"] += 1
+                        continue
                     found.append(item)
                     return True
             return False
