@@ -183,6 +183,7 @@ own_slot = {vehicle_slot}
 state_dir = "{work / 'state'}"
 log_dir = "{work / 'log'}"
 key_file = "{work / 'key'}"
+socket = "{work / 'nav.sock'}"
 status_socket = "{work / 'status.sock'}"
 """
     for modem_id, name, (x_m, y_m), depth_m, slot in network.beacons:

@@ -46,6 +46,8 @@ own_slot = 4
 state_dir = "{tmp_path / 'state'}"
 log_dir = "{tmp_path / 'log'}"
 key_file = "{tmp_path / 'key'}"
+socket = "{tmp_path / 'nav.sock'}"
+status_socket = "{tmp_path / 'status.sock'}"
 """
     # One beacon: a [[beacon]] array in this file replaces the base's.
     text += '[[beacon]]\nid = 11\nname = "north"\nposition = [490.0, 1372.0]\ndepth_m = 30.0\nslot = 0\n'

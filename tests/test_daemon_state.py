@@ -166,6 +166,8 @@ vo_dir = "{tmp_path / 'vo'}"
 state_dir = "{tmp_path / 'state'}"
 log_dir = "{tmp_path / 'log'}"
 key_file = "{tmp_path / 'key'}"
+socket = "{tmp_path / 'nav.sock'}"
+status_socket = "{tmp_path / 'status.sock'}"
 """)
     daemon = OnboardDaemon(load_config(config))  # resumes the saved state; the port is opened only by the loop
     try:
