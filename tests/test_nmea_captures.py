@@ -7,8 +7,8 @@ import datetime as dt
 import pytest
 
 from codec.nmea import (
-    ChecksumError, FdpFrame, FieldCountError, FieldError, LineFramer, MalformedSentenceError, UnknownTalkerError,
-    interpret, parse, parse_typed, xor_checksum,
+    TRAILING_EMPTY_FIELD, ChecksumError, FdpFrame, FieldCountError, FieldError, LineFramer, MalformedSentenceError,
+    UnknownTalkerError, interpret, parse, parse_typed, xor_checksum,
 )
 
 UTC = dt.timezone.utc
@@ -156,6 +156,30 @@ def test_too_many_fields_are_refused_too():
         parse_typed(line(v6 + ",7"))
     with pytest.raises(FieldCountError, match="CAMPR: 2 fields"):
         parse_typed(line("CAMPR,2,1"))
+
+
+def test_a_real_cycle_echo_with_a_trailing_empty_field_is_read_as_a_quirk():
+    # From a real modem log: one empty field after the six of $CACYC. Every value is where the layout puts it.
+    cyc = parse_typed("$CACYC,0,1,2,2,1,0,*77")
+    assert (cyc.src, cyc.dest, cyc.rate, cyc.ack, cyc.num_frames) == (1, 2, 2, 1, 0)
+    assert cyc.quirks == (TRAILING_EMPTY_FIELD,) and cyc.extra_fields == ()
+    assert cyc.anomaly == "field 7 is empty and past the 6-field layout (a firmware quirk): ignored"
+    assert parse_typed(line("CACYC,0,1,2,2,1,0")).quirks == ()  # the same record without it is no quirk
+    # A v0 $CACST of 29 fields plus an empty one is the same quirk; 27 plus an empty one is the fused count 28.
+    assert parse_typed(line("CACST," + V0_CST + ",")).quirks == (TRAILING_EMPTY_FIELD,)
+    with pytest.raises(FieldCountError, match="28 fields"):
+        parse_typed(line("CACST," + ",".join(V0_CST.split(",")[:27]) + ","))
+
+
+@pytest.mark.parametrize("body,message", [
+    ("CACYC,0,1,2,2,1,0,,", r"CACYC: 8 fields, but its layouts have 6 \(2 fields past the layout; only a single trailing empty"),
+    ("CACYC,0,1,2,2,1,0,5", r"CACYC: 7 fields, but its layouts have 6 \(field 7 past the layout is '5', not empty\)"),
+    ("CACYC,0,1,2,2,1", r"CACYC: 5 fields, but its layouts have 6: "),
+])
+def test_other_field_count_mismatches_stay_errors_that_say_why(body, message):
+    with pytest.raises(FieldCountError, match=message) as info:
+        parse_typed(line(body))
+    assert (info.value.count, info.value.expected) == (len(body.split(",")) - 1, (6,))
 
 
 def test_a_newer_firmware_version_is_read_and_marked_anomalous():

@@ -9,6 +9,11 @@ Field counts are checked against every layout the table knows for the sentence a
 well as the minimum: a record whose count no layout has raises `FieldCountError`, because its values could only
 be read shifted (a v0 `$CACST` with two fields fused into one has 28 fields, and no v0 layout has 28). A record
 from a firmware version newer than the table is read with the newest older layout and marked `anomaly`.
+
+One count past the layout is tolerated: a single empty field after the last one (`$CACYC,0,1,2,2,1,0,*77`, from a
+real modem log). It cannot shift a value, since every field is where the layout puts it and the extra one holds
+nothing, so refusing it would only lose a good record; the view says so in `anomaly` and in `quirks`
+(`TRAILING_EMPTY_FIELD`), for the session to count. Two empty fields, or a non-empty one, stay `FieldCountError`s.
 """
 
 from __future__ import annotations
@@ -24,7 +29,11 @@ from .fieldtypes import TAIL_TYPES, TYPES
 from .sentence import Sentence, format_sentence
 from .views import view_class
 
-__all__ = ["FieldSpec", "Layout", "SentenceSpec", "TABLE", "interpret", "build", "decode_clock_mode", "ClockStatus", "spec_for"]
+__all__ = ["FieldSpec", "Layout", "SentenceSpec", "TABLE", "interpret", "build", "decode_clock_mode", "ClockStatus", "spec_for",
+           "TRAILING_EMPTY_FIELD"]
+
+# The quirk code of a record with one empty field past its layout (see the module docstring).
+TRAILING_EMPTY_FIELD = "trailing_empty_field"
 
 
 @dataclass(frozen=True)
@@ -205,21 +214,37 @@ def _checked(spec: FieldSpec, value):
     return value
 
 
-def _count_error(spec: SentenceSpec, layout: Layout, count: int, line: str) -> FieldCountError:
+def _trailing_empty_field(layout: Layout, fields: tuple[str, ...]) -> bool:
+    """Whether a record is a whole record of `layout` plus one empty field (the tolerated quirk)."""
+    return (not layout.tail and len(fields) == len(layout.fields) + 1 and layout.accepts(len(layout.fields))
+            and fields[-1] == "")
+
+
+def _count_error(spec: SentenceSpec, layout: Layout, fields: tuple[str, ...], line: str) -> FieldCountError:
+    count = len(fields)
     label = spec.name if layout.version is None else f"{spec.name} v{layout.version}"
     if layout.tail:
         expected, wanted = (layout.min_fields,), f"at least {layout.min_fields}"
     else:
         expected = tuple(sorted(layout.counts))
         wanted = " or ".join(str(c) for c in expected)
-    return FieldCountError(f"{label}: {count} fields, but its layouts have {wanted}", line, spec.name, count, expected)
+    message = f"{label}: {count} fields, but its layouts have {wanted}"
+    past = count - len(layout.fields)
+    if not layout.tail and past > 0:
+        # Say why the one tolerated excess (a single trailing empty field) does not apply.
+        if past > 1:
+            message += f" ({past} fields past the layout; only a single trailing empty one is tolerated)"
+        else:
+            message += f" (field {count} past the layout is {fields[-1]!r}, not empty)"
+    return FieldCountError(message, line, spec.name, count, expected)
 
 
 def interpret(sentence: Sentence, line: str = ""):
     """The typed view of a known sentence, or None if the table does not know its address.
 
-    Raises `FieldCountError` for a field count that no layout of the record's version has, and `FieldError` for a
-    value its field's type does not accept."""
+    Raises `FieldCountError` for a field count that no layout of the record's version has (but one trailing empty
+    field past the layout is read, as a quirk: see the module docstring), and `FieldError` for a value its field's
+    type does not accept."""
     spec = TABLE.get(sentence.address)
     if spec is None:
         return None
@@ -229,11 +254,16 @@ def interpret(sentence: Sentence, line: str = ""):
     newer = claimed is not None and claimed not in spec.layouts
     count = len(fields)
     extra: tuple[str, ...] = ()
+    quirks: tuple[str, ...] = ()
     anomaly = None
     if not layout.accepts(count):
-        if not (newer and count > len(layout.fields)):
-            raise _count_error(spec, layout, count, line)
-        extra = tuple(fields[len(layout.fields):])
+        if newer and count > len(layout.fields):
+            extra = tuple(fields[len(layout.fields):])
+        elif _trailing_empty_field(layout, fields):
+            quirks = (TRAILING_EMPTY_FIELD,)
+            anomaly = f"field {count} is empty and past the {len(layout.fields)}-field layout (a firmware quirk): ignored"
+        else:
+            raise _count_error(spec, layout, fields, line)
     if newer:
         anomaly = (f"layout version {claimed} is not in the table: read with the v{layout.version} layout"
                    + (f", {len(extra)} trailing field(s) kept in extra_fields" if extra else ""))
@@ -251,7 +281,7 @@ def interpret(sentence: Sentence, line: str = ""):
             values[field.name] = _checked(field, fieldtypes.from_text(field.type, text, field.values))
         except ValueError as exc:
             raise FieldError(f"{spec.name}.{field.name}: {text!r} is not a valid {field.type} ({exc})", line, spec.name, field.name, text) from None
-    return layout.view(**values, extra_fields=extra, anomaly=anomaly)
+    return layout.view(**values, extra_fields=extra, anomaly=anomaly, quirks=quirks)
 
 
 def _to_text(spec: FieldSpec, value) -> str:

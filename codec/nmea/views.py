@@ -1,6 +1,6 @@
 """Typed views of sentences: one frozen dataclass per table layout (made by the registry), and `UnknownSentence`
 for a well-formed sentence the table does not know. Every view has `known`, `sentence_name`, `layout_version`,
-`extra_fields` and `anomaly`, so callers can treat them alike without isinstance checks."""
+`extra_fields`, `anomaly` and `quirks`, so callers can treat them alike without isinstance checks."""
 
 from __future__ import annotations
 
@@ -16,7 +16,11 @@ class SentenceView:
 
     `anomaly` is None for a record that matches its layout exactly; otherwise it says what was unusual about a
     record that could still be read without shifting any value (a firmware version newer than the table, whose
-    extra trailing fields are kept in `extra_fields`)."""
+    extra trailing fields are kept in `extra_fields`, or a known firmware quirk).
+
+    `quirks` names, as codes a counter can be keyed on, the known firmware quirks the record was read despite
+    (`registry.TRAILING_EMPTY_FIELD`: one empty field past the layout, as in `$CACYC,0,1,2,2,1,0,*77`), so that a
+    session can count them without parsing `anomaly`'s prose."""
 
     known: ClassVar[bool] = True
 
@@ -43,6 +47,10 @@ class UnknownSentence(Sentence, SentenceView):
     def anomaly(self) -> None:
         return None
 
+    @property
+    def quirks(self) -> tuple[str, ...]:
+        return ()
+
     @classmethod
     def of(cls, sentence: Sentence) -> "UnknownSentence":
         return cls(sentence.talker, sentence.sentence_id, sentence.fields, sentence.checksum_kind)
@@ -56,5 +64,6 @@ def view_class(name: str, version: int | None, field_names: tuple[str, ...]) -> 
         ("layout_version", Any, dataclasses.field(default=version)),
         ("extra_fields", tuple, dataclasses.field(default=())),
         ("anomaly", Any, dataclasses.field(default=None)),
+        ("quirks", tuple, dataclasses.field(default=())),
     ]
     return dataclasses.make_dataclass(name + suffix, spec, bases=(SentenceView,), frozen=True)
