@@ -67,6 +67,16 @@ class FieldCountError(FieldError):
         self.expected = tuple(expected)
 
 
+class NestingTooDeepError(NmeaError):
+    """A sentence nested in a sentence nested in... deeper than the reader follows (`depth` > `limit`). No modem
+    writes that; the bound only keeps a crafted line from recursing without end."""
+
+    def __init__(self, message: str, line: str = "", depth: int = 0, limit: int = 0):
+        super().__init__(message, line)
+        self.depth = depth
+        self.limit = limit
+
+
 class TableError(NmeaError):
     """The sentence table (`sentences.toml`) is inconsistent, or a caller asked it for something it does not have."""
 

@@ -6,7 +6,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from codec.nmea import (
-    TABLE, Checksum, ChecksumError, FdpFrame, FieldError, LineFramer, MalformedSentenceError, Sentence, UnknownSentence, build,
+    TABLE, Checksum, ChecksumError, FdpFrame, FieldError, LineFramer, MalformedSentenceError, NestedSentence, Sentence,
+    UnknownSentence, build,
     crc32_checksum, decode_clock_mode, format_sentence, parse, parse_typed, xor_checksum,
 )
 
@@ -208,4 +209,8 @@ def test_format_parse_round_trip_for_every_table_sentence(name, version, layout,
     typed = parse_typed(line)
     assert typed.sentence_name == name and typed.layout_version == version
     for key, value in values.items():
-        assert getattr(typed, key) == value, key
+        read = getattr(typed, key)
+        if isinstance(read, NestedSentence):  # a nested sentence reads back as its Sentence plus a typed view
+            assert read.text == ",".join((value.address,) + value.fields), key
+            read = read.sentence
+        assert read == value, key

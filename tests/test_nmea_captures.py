@@ -6,10 +6,12 @@ import datetime as dt
 
 import pytest
 
+from codec.errors import NestingTooDeepError
 from codec.nmea import (
     TRAILING_EMPTY_FIELD, ChecksumError, FdpFrame, FieldCountError, FieldError, LineFramer, MalformedSentenceError,
     UnknownTalkerError, interpret, parse, parse_typed, xor_checksum,
 )
+from codec.nmea.registry import MAX_NESTING
 
 UTC = dt.timezone.utc
 
@@ -63,16 +65,63 @@ def test_passthrough_keeps_its_dollar_and_commas():
     assert (relayed.layout_version, relayed.append_crlf, relayed.string) == (1, 0, "PUBX,40,GLL,0,0,0,0,0,0")
 
 
-def test_log_retrieval_nests_the_logged_sentence():
+def test_log_retrieval_types_the_logged_sentence():
     logged = parse_typed("$CARBR,0,5,2013-08-23T19:14:35Z,15,CACST,6,0,20130823191433.543886,3,836,29,0361,0150,40,"
                          "00,00,00,00,-1,-01,-01,0,5,1,0,150,69.4,33.0,-100,-30.0,-01,0.0,00,10000,2000*34")  # UG p.118
     assert (logged.finished, logged.number, logged.category) == (0, 5, 15)
     assert logged.time == dt.datetime(2013, 8, 23, 19, 14, 35, tzinfo=UTC)
-    inner = interpret(logged.logged)
+    inner = logged.logged.view
+    assert logged.logged.typed and logged.logged.error is None and logged.anomaly is None
     assert (inner.sentence_name, inner.layout_version, inner.src, inner.dest, inner.snr_in) == ("CACST", 6, -1, -1, 69.4)
+    assert logged.logged.text.startswith("CACST,6,0,20130823191433.543886,3,836,") and logged.logged.text.endswith(",2000")
+    assert interpret(logged.logged.sentence) == inner  # the raw nested sentence is there too
     last = parse_typed("$CARBR,1,0,,,*6D")
     assert (last.finished, last.time, last.category, last.logged) == (1, None, None, None)
-    assert interpret(parse_typed("$CARBR,0,9,2013-08-23T19:14:40Z,2,CCRBR,1,0,0,0,0*06").logged).filter == 0
+    assert parse_typed("$CARBR,0,9,2013-08-23T19:14:40Z,2,CCRBR,1,0,0,0,0*06").logged.view.filter == 0  # a host command
+    relayed = parse_typed("$CAACM,6,3,1,CCXSB,1,1,10,5,0*18").command  # UG p.120: the other nesting sentence
+    assert (relayed.text, relayed.view.sentence_name, relayed.typed) == ("CCXSB,1,1,10,5,0", "CCXSB", False)
+
+
+LOG = "CARBR,0,7,2013-08-23T19:14:36Z,15,"
+
+
+@pytest.mark.parametrize("nested,error,detail", [
+    ("CAXYZ,1,,abc", None, None),  # unknown to the table: its raw fields, as UnknownSentence
+    ("CACYC,0,1,2", FieldCountError, "CACYC: 3 fields, but its layouts have 6"),  # truncated when logged
+    ("CAMPR,2,1,fast", FieldError, "CAMPR.travel_time: 'fast' is not a valid float"),
+    ("ZZMPR,2,1,0.0101", UnknownTalkerError, "talker 'ZZ'"),
+    ("CA,1,2", MalformedSentenceError, "address 'CA' is not"),
+])
+def test_a_logged_sentence_that_cannot_be_typed_keeps_its_text_and_says_why(nested, error, detail):
+    view = parse_typed(line(LOG + nested))
+    assert (view.sentence_name, view.number, view.logged.text, view.logged.typed) == ("CARBR", 7, nested, False)
+    if error is None:
+        assert view.logged.view.fields == ("1", "", "abc") and view.logged.error is None and view.anomaly is None
+        return
+    assert view.logged.view is None and isinstance(view.logged.error, error) and detail in view.logged.error.reason
+    assert view.anomaly == f"logged: the nested sentence is kept as text ({view.logged.error.reason})"
+    assert (view.logged.sentence is None) == issubclass(error, MalformedSentenceError)
+    if error is FieldCountError:
+        assert (view.logged.error.count, view.logged.error.expected) == (3, (6,))
+
+
+def test_a_logged_sentence_with_the_trailing_empty_field_quirk_is_typed_with_it():
+    view = parse_typed(line(LOG + "CACYC,0,1,2,2,1,0,"))
+    assert view.logged.typed and view.logged.view.quirks == (TRAILING_EMPTY_FIELD,) and view.logged.view.rate == 2
+
+
+def test_sentences_nested_without_end_are_typed_to_a_bound_and_kept_as_text_below():
+    text = "CAREV,163802,AUV,3.9.4"
+    for _ in range(MAX_NESTING + 2):
+        text = LOG + text
+    view = parse_typed(line(text))
+    levels = []
+    while view is not None and view.sentence_name == "CARBR":
+        levels.append(view.logged)
+        view = view.logged.view
+    assert len(levels) == MAX_NESTING + 1
+    assert isinstance(levels[-1].error, NestingTooDeepError) and levels[-1].error.limit == MAX_NESTING
+    assert levels[-1].sentence.address == "CARBR" and levels[-1].text.endswith("CAREV,163802,AUV,3.9.4")
 
 
 @pytest.mark.parametrize("capture,name", [

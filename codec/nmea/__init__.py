@@ -3,14 +3,14 @@ sentence table (`interpret`, `build`, `parse_typed`). Errors: `NmeaError` and it
 offending line."""
 
 from ..errors import (
-    ChecksumError, FieldCountError, FieldError, LineTooLongError, MalformedSentenceError, NmeaError, TableError,
-    UnknownTalkerError,
+    ChecksumError, FieldCountError, FieldError, LineTooLongError, MalformedSentenceError, NestingTooDeepError, NmeaError,
+    TableError, UnknownTalkerError,
 )
 from .fieldtypes import FdpFrame
 from .lines import DEFAULT_MAX_LINE_BYTES, LineFramer
 from .registry import TABLE, TRAILING_EMPTY_FIELD, ClockStatus, build, decode_clock_mode, interpret, spec_for
 from .sentence import KNOWN_TALKERS, Checksum, Sentence, crc32_checksum, encode_line, format_sentence, parse, xor_checksum
-from .views import SentenceView, UnknownSentence
+from .views import NestedSentence, SentenceView, UnknownSentence
 
 
 def parse_typed(line, checksum: Checksum = Checksum.REQUIRE) -> SentenceView:
@@ -23,8 +23,8 @@ def parse_typed(line, checksum: Checksum = Checksum.REQUIRE) -> SentenceView:
 
 __all__ = [
     "NmeaError", "ChecksumError", "FieldError", "FieldCountError", "LineTooLongError", "MalformedSentenceError",
-    "TableError", "UnknownTalkerError",
+    "NestingTooDeepError", "TableError", "UnknownTalkerError",
     "LineFramer", "DEFAULT_MAX_LINE_BYTES", "TABLE", "TRAILING_EMPTY_FIELD", "ClockStatus", "FdpFrame", "build", "decode_clock_mode", "interpret",
-    "spec_for", "Checksum", "KNOWN_TALKERS", "Sentence", "SentenceView", "UnknownSentence", "crc32_checksum",
+    "spec_for", "Checksum", "KNOWN_TALKERS", "NestedSentence", "Sentence", "SentenceView", "UnknownSentence", "crc32_checksum",
     "encode_line", "format_sentence", "parse", "parse_typed", "xor_checksum",
 ]

@@ -17,8 +17,7 @@ import decimal
 import re
 from dataclasses import dataclass
 
-from ..errors import NmeaError
-from .sentence import Sentence, _check_address
+from .views import NestedSentence
 
 UTC = dt.timezone.utc
 TYPES = {"int", "float", "str", "hex", "hexint", "hhmmss", "date", "timestamp", "iso8601", "clock_mode", "rest",
@@ -68,7 +67,8 @@ def microseconds(fraction: str | None) -> int:
 
 
 def from_text(kind: str, text: str, values: tuple[str, ...] = ()):
-    """The value of one field's text (already stripped of surrounding spaces). Raises ValueError."""
+    """The value of one field's text (already stripped of surrounding spaces). Raises ValueError. A `sentence`
+    field is read by the registry instead (`registry.interpret`), since a nested sentence needs the table."""
     if kind in ("int", "clock_mode"):
         return parse_int(text)
     if kind == "float":
@@ -100,23 +100,11 @@ def from_text(kind: str, text: str, values: tuple[str, ...] = ()):
         if not m:
             raise ValueError("expected yyyyMMddHHmmss[.ffffff]" if kind == "timestamp" else "expected YYYY-MM-DDTHH:MM:SS[.ffffff][Z]")
         return dt.datetime(*(int(g) for g in m.groups()[:6]), microseconds(m.group(7)), tzinfo=UTC)
-    if kind == "sentence":
-        return nested_sentence(text)
     if kind == "int_list":
         return tuple(parse_int(part) for part in text.split(";"))
     if kind == "fdp_frames":
         return fdp_frames(text)
     raise ValueError(f"unknown type {kind}")
-
-
-def nested_sentence(text: str) -> Sentence:
-    """A sentence logged or relayed inside another, without its `$` and checksum (`$CARBR`, `$CAACM`)."""
-    parts = text.split(",")
-    try:
-        _check_address(parts[0], text)
-    except NmeaError as exc:  # reported as this field's fault by the caller
-        raise ValueError(exc.reason) from None
-    return Sentence(parts[0][:2], parts[0][2:], tuple(parts[1:]), "none")
 
 
 def fdp_frames(text: str) -> tuple[FdpFrame, ...]:
@@ -171,7 +159,9 @@ def to_text(kind: str, value, decimals: int | None = None, width: int | None = N
         return value.strftime("%Y%m%d%H%M%S") + _fraction(value.microsecond, decimals or 0)
     if kind == "iso8601":
         return value.strftime("%Y-%m-%dT%H:%M:%S") + _fraction(value.microsecond, decimals or 0) + "Z"
-    if kind == "sentence":
+    if kind == "sentence":  # text, a Sentence, or a NestedSentence as read
+        if isinstance(value, NestedSentence):
+            return value.text
         return value if isinstance(value, str) else ",".join((value.address,) + tuple(value.fields))
     if kind == "int_list":
         return ";".join(str(int(v)) for v in value)

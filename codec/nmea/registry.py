@@ -14,6 +14,12 @@ One count past the layout is tolerated: a single empty field after the last one 
 real modem log). It cannot shift a value, since every field is where the layout puts it and the extra one holds
 nothing, so refusing it would only lose a good record; the view says so in `anomaly` and in `quirks`
 (`TRAILING_EMPTY_FIELD`), for the session to count. Two empty fields, or a non-empty one, stay `FieldCountError`s.
+
+A `sentence` field (the logged sentence of `$CARBR`, the relayed command of `$CAACM`) is read as a
+`NestedSentence`: its text, and its own typed view where the table can read it. An inner sentence that is unknown
+keeps its raw fields (`UnknownSentence`); one that is malformed keeps its text and the error, and the outer view's
+`anomaly` says so: a log retrieval must not lose the record of a line the modem once wrote badly, and nothing an
+inner sentence holds can raise out of reading the outer one.
 """
 
 from __future__ import annotations
@@ -23,17 +29,20 @@ import tomllib
 from dataclasses import dataclass
 from importlib import resources
 
-from ..errors import FieldCountError, FieldError, TableError
+from ..errors import FieldCountError, FieldError, NestingTooDeepError, NmeaError, TableError
 from . import fieldtypes
 from .fieldtypes import TAIL_TYPES, TYPES
-from .sentence import Sentence, format_sentence
-from .views import view_class
+from .sentence import Checksum, Sentence, format_sentence, parse
+from .views import NestedSentence, UnknownSentence, view_class
 
 __all__ = ["FieldSpec", "Layout", "SentenceSpec", "TABLE", "interpret", "build", "decode_clock_mode", "ClockStatus", "spec_for",
            "TRAILING_EMPTY_FIELD"]
 
 # The quirk code of a record with one empty field past its layout (see the module docstring).
 TRAILING_EMPTY_FIELD = "trailing_empty_field"
+# How deep sentences nested in sentences are typed (a $CARBR logging a $CAACM relaying a command is 2); deeper
+# ones keep their text. The bound keeps a crafted line from recursing to Python's limit.
+MAX_NESTING = 4
 
 
 @dataclass(frozen=True)
@@ -244,7 +253,28 @@ def interpret(sentence: Sentence, line: str = ""):
 
     Raises `FieldCountError` for a field count that no layout of the record's version has (but one trailing empty
     field past the layout is read, as a quirk: see the module docstring), and `FieldError` for a value its field's
-    type does not accept."""
+    type does not accept. A nested sentence never raises: its problems are kept in its `NestedSentence`."""
+    return _interpret(sentence, line, 0)
+
+
+def _nested(text: str, depth: int) -> NestedSentence:
+    """A sentence nested `depth` deep, typed where the table can read it; its problems are kept, never raised."""
+    try:
+        sentence = parse("$" + text, Checksum.ALLOW_MISSING)  # the same checks as a line: address, talker, characters
+    except NmeaError as exc:
+        return NestedSentence(text, None, None, exc)
+    if depth > MAX_NESTING:
+        error = NestingTooDeepError(f"a sentence nested {depth} deep (more than {MAX_NESTING}) is kept as text", text,
+                                    depth, MAX_NESTING)
+        return NestedSentence(text, sentence, None, error)
+    try:
+        typed = _interpret(sentence, text, depth)
+    except NmeaError as exc:
+        return NestedSentence(text, sentence, None, exc)
+    return NestedSentence(text, sentence, UnknownSentence.of(sentence) if typed is None else typed)
+
+
+def _interpret(sentence: Sentence, line: str, depth: int):
     spec = TABLE.get(sentence.address)
     if spec is None:
         return None
@@ -267,6 +297,7 @@ def interpret(sentence: Sentence, line: str = ""):
     if newer:
         anomaly = (f"layout version {claimed} is not in the table: read with the v{layout.version} layout"
                    + (f", {len(extra)} trailing field(s) kept in extra_fields" if extra else ""))
+    untyped: list[str] = []  # nested sentences that could not be typed
     values = {}
     for index, field in enumerate(layout.fields):
         raw = (",".join(fields[index:]) if field.type in TAIL_TYPES else fields[index]) if index < count else ""
@@ -277,10 +308,17 @@ def interpret(sentence: Sentence, line: str = ""):
                 values[field.name] = None
                 continue
             raise FieldError(f"{spec.name}.{field.name}: required field is empty", line, spec.name, field.name, text)
+        if field.type == "sentence":
+            nested = values[field.name] = _nested(text, depth + 1)
+            if nested.error is not None:
+                untyped.append(f"{field.name}: the nested sentence is kept as text ({nested.error.reason})")
+            continue
         try:
             values[field.name] = _checked(field, fieldtypes.from_text(field.type, text, field.values))
         except ValueError as exc:
             raise FieldError(f"{spec.name}.{field.name}: {text!r} is not a valid {field.type} ({exc})", line, spec.name, field.name, text) from None
+    if untyped:
+        anomaly = "; ".join(([anomaly] if anomaly else []) + untyped)
     return layout.view(**values, extra_fields=extra, anomaly=anomaly, quirks=quirks)
 
 

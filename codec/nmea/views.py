@@ -1,6 +1,9 @@
 """Typed views of sentences: one frozen dataclass per table layout (made by the registry), and `UnknownSentence`
 for a well-formed sentence the table does not know. Every view has `known`, `sentence_name`, `layout_version`,
-`extra_fields`, `anomaly` and `quirks`, so callers can treat them alike without isinstance checks."""
+`extra_fields`, `anomaly` and `quirks`, so callers can treat them alike without isinstance checks.
+
+A sentence carried inside another (`$CARBR` logs one, `$CAACM` relays one) is a `NestedSentence`: its text always,
+and its own typed view when it can be read, so a malformed or unknown inner sentence never costs the outer record."""
 
 from __future__ import annotations
 
@@ -8,6 +11,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+from ..errors import NmeaError
 from .sentence import Sentence
 
 
@@ -54,6 +58,28 @@ class UnknownSentence(Sentence, SentenceView):
     @classmethod
     def of(cls, sentence: Sentence) -> "UnknownSentence":
         return cls(sentence.talker, sentence.sentence_id, sentence.fields, sentence.checksum_kind)
+
+
+@dataclass(frozen=True)
+class NestedSentence:
+    """A sentence nested in another without its `$` and checksum: the logged sentence of `$CARBR`, the relayed
+    command of `$CAACM`.
+
+    `text` is always the nested text as it came, so nothing is lost when the inner sentence cannot be typed.
+    `sentence` is its address and raw fields (None when the address itself is malformed). `view` is its typed view:
+    a table view, or `UnknownSentence` for an address the table does not know; None when it could not be read, and
+    then `error` is the typed error saying why (its `reason`, and the values it carries: a `FieldCountError`'s
+    `count` and `expected`, a `FieldError`'s `field` and `raw`...). The outer record is read either way."""
+
+    text: str
+    sentence: Sentence | None
+    view: SentenceView | None
+    error: NmeaError | None = dataclasses.field(default=None, compare=False)  # exceptions compare by identity
+
+    @property
+    def typed(self) -> bool:
+        """Whether the table knows the nested sentence and read it (`view` is a table view)."""
+        return self.view is not None and self.view.known
 
 
 def view_class(name: str, version: int | None, field_names: tuple[str, ...]) -> type:
