@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import contextlib
+import os
+import select
 import threading
 import time
+import tty
+from collections.abc import Callable
 from pathlib import Path
 
 import serial
@@ -94,3 +98,51 @@ class DaemonThread:
         self.thread.join(5)
         self.daemon.close()
         assert self.error is None, f"the daemon's loop died: {self.error!r}"
+
+
+class Relay:
+    """A serial line cut open between a hwsim modem and its host, as a tap spliced into a cable would be: the host
+    opens `url` (a pty of the relay's), the relay talks to the modem's pty through pyserial and copies bytes both
+    ways. Each whole line from the modem passes through `edit(line) -> lines` first, so a test can drop a line (a
+    lost $CACST) or add the lines of a real modem log that hwsim never writes; the host only ever sees whole lines,
+    as from a real modem. Lines from the host pass unchanged."""
+
+    def __init__(self, modem_url: str, edit: Callable[[str], list[str]] | None = None):
+        self.modem = serial.Serial(modem_url, 19200, timeout=0)
+        self.master, self.slave = os.openpty()  # the relay keeps the slave open: the host may close and reopen it
+        tty.setraw(self.slave)
+        self.url = os.ttyname(self.slave)
+        self.edit = edit or (lambda line: [line])
+        self.error: BaseException | None = None
+        self._partial = b""
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set():
+                ready, _, _ = select.select([self.modem.fileno(), self.master], [], [], 0.02)
+                if self.master in ready:
+                    self.modem.write(os.read(self.master, 4096))
+                if self.modem.fileno() in ready:
+                    *lines, self._partial = (self._partial + self.modem.read(4096)).split(b"\n")
+                    out = [edited for raw in lines for edited in self.edit(raw.rstrip(b"\r").decode("latin-1"))]
+                    if out:
+                        os.write(self.master, "".join(line + "\r\n" for line in out).encode("latin-1"))
+        except BaseException as exc:  # the test fails on it in close()
+            self.error = exc
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(5)
+        self.modem.close()
+        for fd in (self.master, self.slave):
+            os.close(fd)
+        assert self.error is None, f"the relay died: {self.error!r}"
+
+    def __enter__(self) -> "Relay":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -13,7 +13,7 @@ from codec.bits import Codec
 from codec.messages import load_project_messages
 from codec.nmea import Checksum, interpret, parse
 from codec.errors import ChecksumError, FieldError, NmeaError
-from hil import Client, running
+from hil import Client, Relay, running
 from onboard.daemon import (Connected, Disconnected, MalformedLine, ModemSession, Priority, RawLine, Ready, Reception, SendDone,
                             SendFailed, SerialLink, SessionConfig, UnknownSentence)
 
@@ -99,6 +99,36 @@ def test_a_vehicle_without_pps_gets_its_receptions_marked_unsynced_and_counted()
         assert ping.messages[0].values["beacon_id"] == 11  # still decoded: only its time cannot be trusted
         assert vehicle.session.counters["toa_unsynced"] >= 1
         assert not vehicle.of(Ready)[0].pps_synced
+        vehicle.close()
+
+
+# Lines hwsim never writes: the cycle echo with a trailing empty field from a real modem log, and $CARBR log replies
+# in the UG p.118 layout logging a sentence the table cannot read (truncated), one it does not know and one whose
+# address was cut short.
+INJECTED = ["$CACYC,0,1,2,2,1,0,*77", "$CARBR,0,3,2013-08-23T19:14:35Z,15,CACYC,0,1*3D",
+            "$CARBR,0,4,2013-08-23T19:14:35Z,15,CAXYZ,1,2*3A", "$CARBR,0,5,2013-08-23T19:14:36Z,15,CAMP,2,1*7E"]
+
+
+def test_real_log_lines_hwsim_never_writes_are_read_and_the_quirk_counted_in_the_health_report():
+    armed: list[list[str]] = []
+
+    def edit(line):  # after the next $CACST once armed, so no packet of hwsim's has the lines in its middle
+        return [line] + armed.pop() if armed and line.startswith("$CACST") else [line]
+    with running("daemon.toml", speed=SPEED) as sim, Relay(sim.port_map()["vehicle"]["link"], edit) as relay:
+        vehicle = Host(relay.url, 1)
+        vehicle.run(lambda h: h.of(Ready), timeout_s=5)
+        armed.append(INJECTED)
+        vehicle.run(lambda h: any(r.kind == "poll" for r in h.of(Reception)), timeout_s=15)
+        heard = [e.line for e in vehicle.of(RawLine) if e.direction == "in"]
+        assert all(line in heard for line in INJECTED)
+        # The echo was read as what it is (a cycle of ours to 2 at rate 2, no $CACST: reported at the next packet).
+        poll, = [r for r in vehicle.of(Reception) if r.kind == "poll"]
+        assert (poll.src, poll.dest, poll.rate, poll.complete) == (1, 2, 2, False)
+        health = vehicle.session.health()
+        assert health["quirks"] == 1 and health["quirks_seen"] == {"CACYC trailing_empty_field": 1}
+        assert health["malformed"] == health["field_errors"] == health["unknown_sentences"] == 0
+        assert vehicle.session.sentence_counts["CARBR"] == 3  # read (and not acted on), none refused
+        assert not vehicle.of(MalformedLine)
         vehicle.close()
 
 

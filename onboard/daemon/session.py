@@ -14,7 +14,10 @@ machines (link, transmit, receive) are the tables of `transitions.py`; this modu
 Discipline (Goby's MMDriver): one command in flight, completed by its echo or reply; a reply of the right sentence
 with other content is an echo mismatch; no reply within `command_timeout_s` or a `$CAERR` is retried up to `retries`
 times. Data requests wait in a priority queue (acks first, then environment traffic, then status) and run one cycle
-at a time. Nothing the modem sends can raise out of `feed()`: a bad line is an event and a counter.
+at a time. Nothing the modem sends can raise out of `feed()`: a bad line is an event and a counter. A line read
+despite a known firmware quirk (one trailing empty field past its layout, `$CACYC,0,1,2,2,1,0,*77`) is handled as
+usual and counted in `quirks`, by sentence and kind in `health()["quirks_seen"]`, so a status report shows which
+firmware writes what.
 """
 
 from __future__ import annotations
@@ -63,7 +66,7 @@ class Priority(enum.IntEnum):
 COUNTERS = (
     "bytes_in", "bytes_out", "lines_in", "lines_out",
     "garbage_bytes", "malformed", "checksum_errors", "framing_errors", "field_errors", "lines_too_long", "truncated_lines",
-    "unknown_sentences", "ignored_lines",
+    "unknown_sentences", "ignored_lines", "quirks",
     "timeouts", "retries", "echo_mismatches", "echoes_inferred", "echoes_lost", "commands_failed", "modem_errors",
     "connects", "reconnects", "disconnects", "handshakes", "handshake_failures", "src_mismatches", "modem_reboots",
     "not_responding",
@@ -137,6 +140,7 @@ class ModemSession:
         self.revision: str | None = None
         self.clock: ClockReport | None = None
         self.sentence_counts: Counter = Counter()  # lines in, by address
+        self.quirk_counts: Counter = Counter()  # "CACYC trailing_empty_field" -> lines read despite it (bounded: table × quirks)
         self._counters: Counter = Counter({name: 0 for name in COUNTERS})
         self._framer = LineFramer()
         self._framer_seen = (0, 0, 0)  # garbage bytes, dropped lines, restarted lines already counted
@@ -271,7 +275,8 @@ class ModemSession:
     def health(self) -> dict:
         """Counters plus the machines' states, for a status report."""
         return {"link": self.link.value, "tx": self.tx.name, "rx": self.rx.name, "queued": len(self._queue),
-                "revision": self.revision, "clock_synced": bool(self.clock and self.clock.pps_synced), **self._counters}
+                "revision": self.revision, "clock_synced": bool(self.clock and self.clock.pps_synced), **self._counters,
+                "quirks_seen": dict(self.quirk_counts)}
 
     # --- plumbing ----------------------------------------------------------------------------------------------------
 
@@ -356,6 +361,9 @@ class ModemSession:
             self._count("unknown_sentences")
             self._emit(UnknownSentence(line, sentence.address))
             return
+        for quirk in typed.quirks:
+            self._count("quirks")
+            self.quirk_counts[f"{sentence.address} {quirk}"] += 1
         if self._match_inflight(typed, line):
             return
         handler = self._HANDLERS.get(sentence.address)
