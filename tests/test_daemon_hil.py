@@ -6,6 +6,7 @@ Both sides are real serial ports (pyserial on ptys); the topside host is the onb
 
 from __future__ import annotations
 
+import logging
 import time
 from pathlib import Path
 
@@ -16,7 +17,7 @@ from onboard.daemon import ModemSession, Priority, Reception, SerialLink, Sessio
 from onboard.daemon.config import load_config
 from onboard.ocean import ray_tables
 
-from hil import DaemonThread, running
+from hil import DaemonThread, Relay, running
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "firmware_configs" / "vehicles" / "icex20.toml"
@@ -213,3 +214,32 @@ def test_a_one_millisecond_budget_still_answers_every_travel_time_flagged_as_fal
         pings = counters["beacon_pings"] - counters["owtt_unsynced"] - counters["owtt_refused"]
         assert counters["ranges_out"] >= 4 and counters["ranges_out"] == pings
         assert counters["fallbacks"] >= counters["ranges_out"] - 1  # at most one estimate beat 1 ms
+
+
+def test_a_ping_whose_cacst_was_lost_is_refused_as_no_cacst_not_as_unsynced(tmp_path, data_dir, caplog):
+    lost: list[str] = []
+
+    def edit(line):  # the vehicle's serial line loses the $CACST of every packet
+        if line.startswith("$CACST"):
+            lost.append(line)
+            return []
+        return [line]
+    caplog.set_level(logging.WARNING, logger="vo.onboard")
+    with running("daemon_tdma.toml", speed=SPEED, perfect_channel=True) as sim, \
+            Relay(sim.port_map()["vehicle"]["link"], edit) as relay:
+        daemon = DaemonThread(_config(tmp_path, relay.url, data_dir))
+        try:
+            end = time.monotonic() + 20.0  # up to 10 pings of the north beacon; 2 are plenty
+            while time.monotonic() < end and daemon.daemon.refusals.get("no_cacst", 0) < 2:
+                time.sleep(0.05)
+            health = daemon.daemon.health()
+        finally:
+            daemon.stop()
+    counters = health["daemon"]
+    assert lost and counters["beacon_pings"] >= 2
+    # Every ping was refused for its missing $CACST, none as "not PPS-synchronised": the modem's PPS was fine.
+    assert health["owtt_refusals"] == {"no_cacst": counters["beacon_pings"]} == {"no_cacst": counters["owtt_refused"]}
+    assert counters["owtt_unsynced"] == counters["ranges_out"] == 0
+    assert health["session"]["toa_unsynced"] == 0 and health["session"]["receptions_incomplete"] >= 2
+    warnings = [r.getMessage() for r in caplog.records if getattr(r, "event", None) in ("owtt_refused", "owtt_unsynced")]
+    assert warnings and all("$CACST never came" in w for w in warnings)

@@ -96,6 +96,7 @@ def test_a_vehicle_without_pps_gets_its_receptions_marked_unsynced_and_counted()
         vehicle.run(lambda h: _beacon_pings(h), timeout_s=10)
         ping = _beacon_pings(vehicle)[0]
         assert not ping.synced and ping.clock.pps_source == "RTC" and ping.toa_utc_s is not None
+        assert ping.complete and ping.unsynced_reason == "clock_not_pps"  # its $CACST came and says so
         assert ping.messages[0].values["beacon_id"] == 11  # still decoded: only its time cannot be trusted
         assert vehicle.session.counters["toa_unsynced"] >= 1
         assert not vehicle.of(Ready)[0].pps_synced
@@ -129,6 +130,28 @@ def test_real_log_lines_hwsim_never_writes_are_read_and_the_quirk_counted_in_the
         assert health["malformed"] == health["field_errors"] == health["unknown_sentences"] == 0
         assert vehicle.session.sentence_counts["CARBR"] == 3  # read (and not acted on), none refused
         assert not vehicle.of(MalformedLine)
+        vehicle.close()
+
+
+def test_a_lost_cacst_makes_the_reception_say_no_cacst_not_unsynced():
+    lost: list[str] = []
+    ready: list[bool] = []
+
+    def edit(line):  # the vehicle's serial line loses every $CACST once the handshake is done
+        if ready and line.startswith("$CACST"):
+            lost.append(line)
+            return []
+        return [line]
+    with running("daemon.toml", speed=SPEED) as sim, Relay(sim.port_map()["vehicle"]["link"], edit) as relay:
+        vehicle = Host(relay.url, 1)
+        vehicle.run(lambda h: h.of(Ready), timeout_s=5)
+        ready.append(True)
+        vehicle.run(lambda h: _beacon_pings(h), timeout_s=15)
+        ping = _beacon_pings(vehicle)[0]
+        assert lost and ping.messages[0].values["beacon_id"] == 11  # decoded on the modem clock of the handshake
+        assert (ping.complete, ping.synced, ping.unsynced_reason, ping.clock, ping.toa_utc_s) == (False, False, "no_cacst", None, None)
+        counters = vehicle.session.counters
+        assert counters["receptions_incomplete"] >= 1 and counters["toa_unsynced"] == 0  # the PPS was never in doubt
         vehicle.close()
 
 

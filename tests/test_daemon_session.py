@@ -545,21 +545,21 @@ def test_ug_flow_c_a_reception_with_a_bad_frame_and_an_undecodable_frame():
     assert bench.session.counters["frames_undecodable"] == 1 and bench.session.counters["frames_bad_crc"] == 1
 
 
-@pytest.mark.parametrize("encoding,clock_mode,synced", [
-    ("bitfield", 15, True),  # GPS clock, EXT PPS
-    ("bitfield", 19, True),  # GPS clock, EXT_SYNC
-    ("bitfield", 6, False),  # USER_CMD clock, RTC PPS (the 2025 SPUR capture)
-    ("bitfield", 3, False),  # read as a bit field: GPS clock, no PPS
-    ("enum", 3, True),  # the 2014 UG capture: PPS-synced, clock good
-    ("enum", 1, False),
-    ("bitfield", 31, False),  # not a valid bit field: unsynced, counted
+@pytest.mark.parametrize("encoding,clock_mode,reason", [
+    ("bitfield", 15, None),  # GPS clock, EXT PPS
+    ("bitfield", 19, None),  # GPS clock, EXT_SYNC
+    ("bitfield", 6, "clock_not_pps"),  # USER_CMD clock, RTC PPS (the 2025 SPUR capture)
+    ("bitfield", 3, "clock_not_pps"),  # read as a bit field: GPS clock, no PPS
+    ("enum", 3, None),  # the 2014 UG capture: PPS-synced, clock good
+    ("enum", 1, "clock_not_pps"),
+    ("bitfield", 31, "bad_clock_mode"),  # not a valid bit field: unsynced, counted
 ])
-def test_a_toa_is_synced_only_when_its_clock_mode_says_pps(encoding, clock_mode, synced):
+def test_a_toa_is_synced_only_when_its_clock_mode_says_pps(encoding, clock_mode, reason):
     bench = Bench(clock_mode_encoding=encoding).ready()
     bench.feed(line("CARXP", type=0), line("CACYC", cmd=0, src=11, dest=0, rate=0, ack=0, num_frames=1), cst(11, 0, clock_mode=clock_mode))
     rx = of(bench.events, Reception)[0]
-    assert rx.synced is synced
-    assert bench.session.counters["toa_unsynced"] == (0 if synced else 1)
+    assert (rx.synced, rx.unsynced_reason) == (reason is None, reason)
+    assert bench.session.counters["toa_unsynced"] == (0 if reason is None else 1)
     assert bench.session.counters["bad_clock_modes"] == (1 if clock_mode == 31 else 0)
 
 
@@ -585,6 +585,9 @@ def test_packet_timeouts_polls_pings_and_lost_stats_are_reported():
     kinds = [(r.kind, r.complete) for r in of(bench.events, Reception)]
     assert kinds == [("timeout", True), ("poll", True), ("ping", False), ("other", False)]
     assert bench.session.counters["receptions_incomplete"] == 2
+    # Without its $CACST a packet says so: not the clock's fault, and not counted as an unsynced TOA.
+    assert [r.unsynced_reason for r in of(bench.events, Reception)] == [None, None, "no_cacst", "no_cacst"]
+    assert bench.session.counters["toa_unsynced"] == 0
 
 
 def test_a_line_storm_cannot_grow_the_frames_of_one_packet():

@@ -221,11 +221,19 @@ class OnboardDaemon:
         beacon_id = int(ping.get("beacon_id", rx.src if rx.src is not None else -1))
         table = self.config.beacon(beacon_id)
         toa = rx.cycle_toa_utc_s  # rate 0: the cycle-init packet left on the PPS edge, not the data packet
+        if rx.unsynced_reason == "no_cacst":  # lost or timed out: no clock status was heard, so not "unsynced"
+            self.counters["owtt_refused"] += 1
+            self.refusals["no_cacst"] = self.refusals.get("no_cacst", 0) + 1
+            self._record("event", what="owtt_refused", beacon=beacon_id, reason="no_cacst")
+            log_event(log, logging.WARNING, "owtt_refused", "the reception's $CACST never came (lost or timed out): no TOA,"
+                      " no range", beacon=beacon_id, reason="no_cacst")
+            return
         if not rx.synced or toa is None:
             self.counters["owtt_unsynced"] += 1
-            self._record("event", what="owtt_refused", beacon=beacon_id, reason="unsynced", clock=repr(rx.clock))
+            self._record("event", what="owtt_refused", beacon=beacon_id, reason="unsynced", detail=rx.unsynced_reason,
+                         clock=repr(rx.clock))
             log_event(log, logging.WARNING, "owtt_unsynced", "reception not PPS-synchronised: no range", beacon=beacon_id,
-                                                                           clock=repr(rx.clock))
+                      detail=rx.unsynced_reason, clock=repr(rx.clock))
             return
         # The payload is the beacon's own word on where it is; the table is the fallback.
         x = ping.get("x", table.x_m if table else None)

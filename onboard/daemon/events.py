@@ -149,8 +149,11 @@ class RxFrame:
 class Reception(Event):
     """One received packet: its cycle, its frames and the $CACST statistics.
 
-    `synced` is False when the TOA cannot be trusted for one-way ranging: the clock/TOA mode does not say
-    "PPS-synchronised" (or is unreadable), or the packet had no $CACST at all (`complete` False)."""
+    `synced` is False when the TOA cannot be trusted for one-way ranging, and `unsynced_reason` says why, because
+    the two common causes call for different actions: "no_cacst" (the packet's $CACST never came: lost on the line
+    or timed out, so there is no TOA and no clock status at all; `complete` is False), "clock_not_pps" (the $CACST
+    came and its clock/TOA mode says the modem is not on an external PPS), "bad_clock_mode" (a mode the configured
+    encoding cannot read) or "no_toa" (an MM1 time of day with no modem clock to date it). None when synced."""
 
     kind: str  # "data", "cycle_init" (rate 0's header packet), "poll", "ack", "ping", "mini", "timeout", "other"
     src: int | None
@@ -166,6 +169,7 @@ class Reception(Event):
     cycle_toa_utc_s: float | None  # TOA of the packet that began the cycle: rate 0's cycle-init, else toa_utc_s
     clock: ClockStatus | None  # the TOA / clock mode of the $CACST, decoded
     synced: bool
+    unsynced_reason: str | None  # None when synced; else "no_cacst", "clock_not_pps", "bad_clock_mode", "no_toa"
     snr_in_db: float | None
     snr_out_db: float | None
     snr_rss_db: float | None

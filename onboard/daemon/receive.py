@@ -2,7 +2,8 @@
 
 A packet is reported by $CARXP (if RXP=1), then $CACYC, $CARXD per good frame or $CAMSG,BAD_CRC, $CAACK, $CAMPA...,
 and closed by its $CACST (UG p.17, p.60). A packet whose $CACST never comes is reported incomplete when the next one
-starts, after `rx_timeout_s`, or on a disconnect. Each frame is decoded with the project codec, the time fields
+starts, after `rx_timeout_s`, or on a disconnect, its `unsynced_reason` "no_cacst" (not an unsynced clock: the
+clock status was never heard). Each frame is decoded with the project codec, the time fields
 restored against the time of arrival; an undecodable frame is its own event and counter, never an exception.
 """
 
@@ -30,6 +31,21 @@ def clock_status(raw: int, encoding: str, counters: Counter) -> ClockStatus | No
     except FieldError:
         counters["bad_clock_modes"] += 1
         return None
+
+
+def _unsynced_reason(cst, clock: ClockStatus | None, toa_utc_s: float | None) -> str | None:
+    """Why a packet's TOA cannot be used for one-way ranging (see `Reception.unsynced_reason`), or None. A missing
+    $CACST comes first: without it nothing is known about the clock, and calling that "not PPS-synchronised" would
+    send whoever reads the log after the modem's PPS instead of the serial line."""
+    if cst is None:
+        return "no_cacst"
+    if clock is None:
+        return "bad_clock_mode"
+    if not clock.pps_synced:
+        return "clock_not_pps"
+    if toa_utc_s is None:
+        return "no_toa"
+    return None
 
 
 @dataclass
@@ -135,7 +151,8 @@ class PacketAssembler:
             counters["receptions_incomplete"] += 1
         toa = self._toa_utc_s(cst.toa) if cst is not None else None
         clock = clock_status(cst.clock_mode, self.encoding, counters) if cst is not None else None
-        synced = clock is not None and clock.pps_synced and toa is not None
+        unsynced_reason = _unsynced_reason(cst, clock, toa)
+        synced = unsynced_reason is None
         if cst is not None and not synced:
             counters["toa_unsynced"] += 1
         header = cst if cst is not None else packet.cycle  # both carry src, dest and rate
@@ -159,7 +176,8 @@ class PacketAssembler:
             kind=kind, src=src, dest=dest, rate=rate, cycle_toa_utc_s=cycle_toa,
             ack_requested=bool(packet.cycle.ack) if packet.cycle is not None else False, frames=frames,
             messages=tuple(m for f in frames for m in f.messages), num_bad_frames=packet.bad_frames, complete=cst is not None,
-            mode=stat("mode"), toa_utc_s=toa, clock=clock, synced=synced, snr_in_db=stat("snr_in"), snr_out_db=stat("snr_out"),
+            mode=stat("mode"), toa_utc_s=toa, clock=clock, synced=synced, unsynced_reason=unsynced_reason,
+            snr_in_db=stat("snr_in"), snr_out_db=stat("snr_out"),
             snr_rss_db=stat("snr_rss"), spl_db=stat("spl"), doppler=stat("doppler"), psk_error=stat("psk_error"),
             packet_type=stat("packet_type"), detected_s=packet.detected_s, cst=cst))
 
