@@ -233,7 +233,8 @@ class VirtualOcean:
             self.ray_table(depth, config)
 
     def group_velocity(self, source_depth_m: float, receiver_depth_m: float, seed_range_m: float, owtt_s: float,
-                       config: GroupVelocityConfig = GroupVelocityConfig()) -> dict[str, GroupVelocityEstimate]:
+                       config: GroupVelocityConfig = GroupVelocityConfig(),
+                       seed_sigma_m: float = 0.0) -> dict[str, GroupVelocityEstimate]:
         """MBC and NBC estimates for one OWTT, evaluated against the cached ray table of the source depth (with
         BELLHOP's arrivals, `TraceConfig.bellhop_compatible()`, every beam is stepped again instead).
 
@@ -249,7 +250,8 @@ class VirtualOcean:
             arrivals = trace_arrivals(self.medium, source, ranges, depths, config.trace)
         else:
             arrivals = ray_tables.get(self, source, config.trace).arrivals(ranges, depths)
-        return estimate_group_velocity(self.medium, source, receiver, seed_range_m, owtt_s, config, arrivals)
+        return estimate_group_velocity(self.medium, source, receiver, seed_range_m, owtt_s, config, arrivals,
+                                       seed_sigma_m)
 
 
 def _checked_offset(offsets: dict, num_levels: int) -> tuple[tuple[int, float], ...]:

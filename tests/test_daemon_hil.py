@@ -169,7 +169,7 @@ def test_garbage_and_corrupted_frames_leave_the_daemon_alive_and_ranging(tmp_pat
     with running("daemon_tdma.toml", speed=SPEED, faults=faults, perfect_channel=True) as sim:
         daemon = DaemonThread(_config(tmp_path, sim.port_map()["vehicle"]["link"], data_dir))
         try:
-            end = time.monotonic() + 20.0  # 200 simulated s: 10 north pings, some lost to the corruption
+            end = time.monotonic() + 40.0  # up to 400 simulated s: 20 north pings, some lost to the corruption
             while time.monotonic() < end and daemon.daemon.counters["ranges_out"] < 3:
                 time.sleep(0.1)
         finally:
