@@ -90,6 +90,25 @@ def _imports_rss(python: str) -> tuple[float, str]:
     return int(out[0]) / 1024, out[1] if len(out) > 1 else ""
 
 
+def serial_paths(records: list[dict]) -> list[dict]:
+    """Per range of a daemon log (`vo log export --kind line_rx,owtt,range`, in order): the monotonic time of the
+    $CACST line that closed its beacon's reception (`cst_mono_s`), of the range record (`range_mono_s`), the ranger's
+    own latency and the fallback reason. The serial-path latency is the difference of the first two."""
+    last_cst = None
+    closing: dict[int, float] = {}
+    paths = []
+    for r in records:
+        if r["kind"] == "line_rx" and r["data"]["line"].startswith("$CACST"):
+            last_cst = r["mono_s"]
+        elif r["kind"] == "owtt" and last_cst is not None:
+            closing[r["data"]["request"]] = last_cst
+        elif r["kind"] == "range" and r["data"]["request"] in closing:
+            paths.append({"request": r["data"]["request"], "cst_mono_s": closing[r["data"]["request"]],
+                          "range_mono_s": r["mono_s"], "ranger_latency_s": r["data"]["latency_s"],
+                          "reason": r["data"]["reason"]})
+    return paths
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", type=float, default=6.0, help="simulated minutes")
@@ -145,18 +164,9 @@ def main() -> int:
         for proc in (daemon, hwsim):
             if proc is not None and proc.poll() is None:
                 proc.kill()
-    records = [json.loads(line) for line in exported.splitlines()]
-    last_cst = None
-    closing: dict[int, float] = {}
-    serial, ranger = [], []
-    for r in records:
-        if r["kind"] == "line_rx" and r["data"]["line"].startswith("$CACST"):
-            last_cst = r["mono_s"]
-        elif r["kind"] == "owtt" and last_cst is not None:
-            closing[r["data"]["request"]] = last_cst
-        elif r["kind"] == "range" and r["data"]["request"] in closing:
-            serial.append(r["mono_s"] - closing[r["data"]["request"]])
-            ranger.append(r["data"]["latency_s"])
+    paths = serial_paths([json.loads(line) for line in exported.splitlines()])
+    serial = [p["range_mono_s"] - p["cst_mono_s"] for p in paths]
+    ranger = [p["ranger_latency_s"] for p in paths]
     shutil.rmtree(run, ignore_errors=True)
     ms = lambda a, q: 1e3 * float(np.percentile(a, q))  # noqa: E731
     print(f"the daemon ran in {python} ({'the vehicle install' if args.vehicle_venv else 'this interpreter'})")

@@ -142,9 +142,10 @@ class Network:
         return self.ports["start_s"] + self.ports["speed"] * (time.time() - self.ports["wall_start_s"])
 
 
-def start_hwsim(scenario: Path, speed: float, seed: int, work: Path) -> tuple[subprocess.Popen, Network]:
+def start_hwsim(scenario: Path, speed: float, seed: int, work: Path, extra=("--perfect-channel",)) -> tuple[subprocess.Popen, Network]:
+    """`vo hwsim` on `scenario` with `extra` arguments (faults, --duration, --truth...), once its port map is written."""
     log = open(work / "hwsim.log", "w")
-    process = subprocess.Popen(_vo("hwsim", "--scenario", scenario, "--speed", speed, "--perfect-channel", "--seed", seed,
+    process = subprocess.Popen(_vo("hwsim", "--scenario", scenario, "--speed", speed, *extra, "--seed", seed,
                                    "--run-dir", work / "hwsim", "--map", work / "ports.json"),
                                cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
     deadline = time.monotonic() + 120
@@ -222,11 +223,11 @@ class DaemonProcess:
 class Topside:
     """The camp's modem driver: sends signed commands in the camp's slot and collects the Acks it hears."""
 
-    def __init__(self, url: str, network: Network, camp_slot: int):
+    def __init__(self, url: str, network: Network, camp_slot: int, node: str = "camp", epoch_s: float = 0.0):
         self.signer = Codec(load_project_messages(), authenticator=Authenticator(KEY))
-        modem_id = network.ports["nodes"]["camp"]["modem_id"]
+        modem_id = network.ports["nodes"][node]["modem_id"]
         self.session = ModemSession(SessionConfig(modem_id=modem_id,
-                                                  tx_window=TxWindow(network.cycle_s, network.slot_s, camp_slot)))
+                                                  tx_window=TxWindow(network.cycle_s, network.slot_s, camp_slot, epoch_s)))
         self.link = SerialLink(url, 19200, self.session)
         self.vehicle_id = network.ports["nodes"]["vehicle"]["modem_id"]
 
