@@ -67,7 +67,8 @@ COUNTERS = (
     "timeouts", "retries", "echo_mismatches", "echoes_inferred", "echoes_lost", "commands_failed", "modem_errors",
     "connects", "reconnects", "disconnects", "handshakes", "handshake_failures", "src_mismatches", "modem_reboots",
     "not_responding",
-    "sends_queued", "sends_done", "sends_failed", "sends_requeued", "sends_dropped", "unexpected_data_requests",
+    "sends_queued", "sends_done", "sends_failed", "sends_requeued", "sends_dropped", "sends_withdrawn",
+    "unexpected_data_requests",
     "receptions", "receptions_incomplete", "toa_unsynced", "bad_clock_modes",
     "frames_received", "frames_decoded", "frames_undecodable", "frames_bad_crc", "messages_decoded",
 )
@@ -116,6 +117,7 @@ class _Cycle:
     clock: ClockStatus | None = None
     acked: set = field(default_factory=set)
     error: str | None = None
+    opening_utc_s: float | None = None  # with a TDMA window: the modem time at which the slot it started in opened
 
 
 def _same_value(a: str, b: str) -> bool:
@@ -271,7 +273,8 @@ class ModemSession:
     def health(self) -> dict:
         """Counters plus the machines' states, for a status report."""
         return {"link": self.link.value, "tx": self.tx.name, "rx": self.rx.name, "queued": len(self._queue),
-                "revision": self.revision, "clock_synced": bool(self.clock and self.clock.pps_synced), **self._counters}
+                "revision": self.revision, "clock_synced": bool(self.clock and self.clock.pps_synced), **self._counters,
+                **self.modem_clock.health(self._now)}
 
     # --- plumbing ----------------------------------------------------------------------------------------------------
 
@@ -447,14 +450,19 @@ class ModemSession:
                 and self._window_opens_at() == self._now)
 
     def _window_opens_at(self) -> float | None:
-        """Session-clock time at which our transmit window next opens (now if open; None: the modem's UTC unknown)."""
+        """Session-clock time at which our transmit window next opens (now if open). None: hold, the clock cannot
+        place a transmission inside the slot (`ModemClock.hold_reason`: too few TOA anchors, too old, too uncertain
+        for what is left of the window); new anchors, with the lines that bring them, lift the hold."""
         window = self.config.tx_window
         if window is None:
             return self._now
-        utc = self._utc_now()
-        if utc is None:
+        if self.modem_clock.hold_reason(self._now) is not None:
             return None
-        opens = window.next_open(utc)
+        utc = self._utc_now()
+        margin = self.modem_clock.uncertainty_s(self._now)
+        if 2.0 * margin >= window.open_s:
+            return None
+        opens = window.next_open(utc, margin)
         return self._now if opens == utc else self.modem_clock.session_time(opens)
 
     def _not_responding(self) -> None:
@@ -577,6 +585,8 @@ class ModemSession:
     def _start_send(self) -> None:
         request = heapq.heappop(self._queue)
         self._cycle = _Cycle(request, self._now + self.config.cycle_timeout_s)
+        if self.config.tx_window is not None:
+            self._cycle.opening_utc_s = self.config.tx_window.opening(self._utc_now())
         self._tx_to(TxInput.START)
         sentence = build("CCCYC", None, "xor", cmd=0, src=self.config.modem_id, dest=request.dest, rate=request.rate,
                          ack=int(request.ack), num_frames=len(request.frames))
@@ -638,6 +648,9 @@ class ModemSession:
         if self.tx is Tx.CYCLE_SENT:
             self._count("echoes_inferred")
             self._inflight = None
+        if self._data_too_late():
+            self._withdraw_cycle(drq)
+            return
         self._tx_to(TxInput.DATA_REQUEST)
         cycle = self._cycle
         cycle.served += 1
@@ -658,6 +671,29 @@ class ModemSession:
             self._count("echoes_lost")  # the previous $CCTXD's $CATXD never came; the modem moved on
         # A $CCTXD is never resent: a second copy would be taken as the next frame's data.
         self._issue(self._command("data", sentence, expect, self._step_done, self._step_done, retries=0))
+
+    def _data_too_late(self) -> bool:
+        """Whether data given now might leave after our slot's `data_by_s` (by the clock, with its uncertainty): the
+        request came late (a stall, a starved host) or the clock can no longer tell."""
+        window, cycle = self.config.tx_window, self._cycle
+        if window is None or cycle.opening_utc_s is None or cycle.served > 0:
+            return False
+        if self.modem_clock.hold_reason(self._now) is not None:
+            return True
+        latest = self._utc_now() + self.modem_clock.uncertainty_s(self._now)
+        return latest > window.data_deadline(cycle.opening_utc_s)
+
+    def _withdraw_cycle(self, drq) -> None:
+        """Answer the data request with no data (the modem sends nothing more) and put the request back in the queue,
+        for the next slot: a cycle init already sent was inside the slot; a data packet now would not be."""
+        self._write(build("CCTXD", None, "xor", src=self.config.modem_id, dest=drq.dest, ack=drq.ack, data=None))
+        cycle, self._cycle = self._cycle, None
+        self._tx_to(TxInput.WITHDRAWN)
+        if self._inflight is not None and self._inflight.purpose in ("cycle", "data"):
+            self._inflight = None
+        self._count("sends_withdrawn")
+        self._count("sends_requeued")
+        heapq.heappush(self._queue, cycle.request)
 
     def _cycle_init(self) -> bool:
         """FSK (rate 0) sends a cycle-init mini-packet before asking for data (UG flow A): its $CATXP, $CATXF and

@@ -19,28 +19,48 @@ class TxWindow:
 
     The slot recurs at epoch_s + slot * slot_s + k * cycle_s (POSIX s). A beacon network whose cycle is full of
     beacon slots has no room for anyone else: a packet sent at a random time overlaps a beacon arrival and both are
-    lost at the receivers, so the vehicle's Acks and status and the operator's commands each get their own slot."""
+    lost at the receivers, so the vehicle's Acks and status and the operator's commands each get their own slot.
+
+    `data_by_s`: the modem's request for the data ($CADRQ) is answered with data only until this many seconds into
+    the slot (default `open_s` + 1 s: an FSK cycle init takes 0.4 s before the request); a request answered later
+    (the host was starved, the port stalled) would put the data packet past the slot's end, so it gets no data and
+    the send waits for the next slot. `data_by_s` plus the data packet's airtime must fit in `slot_s` (rate 0, one
+    32-byte frame: 3.5 s)."""
 
     cycle_s: float
     slot_s: float
     slot: int
     epoch_s: float = 0.0
     open_s: float = 1.0
+    data_by_s: float | None = None
 
     def __post_init__(self):
         if not (self.cycle_s > 0 and 0 < self.slot_s <= self.cycle_s and 0 < self.open_s <= self.slot_s):
             raise SessionConfigError("tx_window", f"needs cycle_s > 0, 0 < slot_s <= cycle_s, 0 < open_s <= slot_s; got {self}")
         if not (isinstance(self.slot, int) and 0 <= self.slot * self.slot_s < self.cycle_s):
             raise SessionConfigError("tx_window.slot", f"slot {self.slot!r} does not fit a {self.cycle_s:g} s cycle of {self.slot_s:g} s slots")
+        if self.data_by_s is None:
+            object.__setattr__(self, "data_by_s", min(self.slot_s, self.open_s + 1.0))
+        if not self.open_s <= self.data_by_s <= self.slot_s:
+            raise SessionConfigError("tx_window.data_by_s", f"must lie in [open_s, slot_s], got {self.data_by_s!r}")
 
-    def next_open(self, utc_s: float) -> float:
-        """The earliest time >= utc_s at which a cycle may start (utc_s itself when the window is open)."""
+    def opening(self, utc_s: float) -> float:
+        """The start of the latest occurrence of the slot at or before utc_s."""
         start = self.epoch_s + self.slot * self.slot_s
-        k = math.floor((utc_s - start) / self.cycle_s)
-        opening = start + k * self.cycle_s
-        if opening <= utc_s < opening + self.open_s:
+        return start + math.floor((utc_s - start) / self.cycle_s) * self.cycle_s
+
+    def next_open(self, utc_s: float, margin_s: float = 0.0) -> float:
+        """The earliest time >= utc_s at which a cycle may start (utc_s itself when the window is open). With a clock
+        uncertain by `margin_s` the window shrinks by that much at both ends, so that the true time lies inside it
+        (the caller holds when 2 * margin_s >= open_s: nothing is left of the window)."""
+        opening = self.opening(utc_s - margin_s)  # so utc_s >= opening + margin_s
+        if utc_s < opening + self.open_s - margin_s:
             return utc_s
-        return opening + self.cycle_s
+        return opening + self.cycle_s + margin_s
+
+    def data_deadline(self, opening_utc_s: float) -> float:
+        """The last modem time at which the slot opening at `opening_utc_s` may still be given its data."""
+        return opening_utc_s + self.data_by_s
 
 
 @dataclass(frozen=True)

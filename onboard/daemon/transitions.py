@@ -88,6 +88,7 @@ class TxInput(enum.Enum):
     MODEM_ERROR = "$CCCYC refused ($CAERR) or unanswered after its retries"
     TIMEOUT = "the cycle or ack deadline passed"
     ABORT = "disconnected or the modem rebooted"
+    WITHDRAWN = "$CADRQ too late for our TDMA slot: answered with no data, the request back in the queue"
 
 
 TX_TRANSITIONS: dict[tuple[Tx, TxInput], Tx] = {
@@ -98,6 +99,7 @@ TX_TRANSITIONS: dict[tuple[Tx, TxInput], Tx] = {
     (Tx.CYCLE_SENT, TxInput.TIMEOUT): Tx.IDLE,
     (Tx.CYCLE_SENT, TxInput.DATA_TIMEOUT): Tx.IDLE,
     (Tx.CYCLE_SENT, TxInput.ABORT): Tx.IDLE,
+    (Tx.CYCLE_SENT, TxInput.WITHDRAWN): Tx.IDLE,
     (Tx.SERVING_DATA, TxInput.CYCLE_INIT): Tx.SERVING_DATA,  # UG flow A: FSK announces the cycle in its own packet
     (Tx.SERVING_DATA, TxInput.DATA_REQUEST): Tx.SERVING_DATA,  # the next frame (PSK: one $CADRQ per frame)
     (Tx.SERVING_DATA, TxInput.TX_START): Tx.ON_AIR,
@@ -108,6 +110,7 @@ TX_TRANSITIONS: dict[tuple[Tx, TxInput], Tx] = {
     (Tx.SERVING_DATA, TxInput.DATA_TIMEOUT): Tx.IDLE,
     (Tx.SERVING_DATA, TxInput.TIMEOUT): Tx.IDLE,
     (Tx.SERVING_DATA, TxInput.ABORT): Tx.IDLE,
+    (Tx.SERVING_DATA, TxInput.WITHDRAWN): Tx.IDLE,
     (Tx.ON_AIR, TxInput.TX_END): Tx.ON_AIR,
     (Tx.ON_AIR, TxInput.SENT): Tx.IDLE,
     (Tx.ON_AIR, TxInput.SENT_AWAIT_ACK): Tx.AWAITING_ACK,
