@@ -339,6 +339,12 @@ class RayTableCache:
                 del self._tables[key]
         return len(stale)
 
+    def holds(self, ocean: VirtualOcean, source_depth_m: float, config: TraceConfig | None = None) -> bool:
+        """Whether the table of `ocean` from `source_depth_m` is built (without building it or touching the LRU)."""
+        config = GroupVelocityConfig().trace if config is None else config
+        with self._lock:
+            return (ocean.profile_hash, float(source_depth_m), config) in self._tables
+
     @property
     def nbytes(self) -> int:
         with self._lock:

@@ -177,3 +177,34 @@ def test_bad_requests_and_settings_raise_typed_errors_naming_the_field():
         ranger.submit(RangeRequest(**good))
     (settled,) = collect(ranger, 1, timeout_s=5.0)  # what was pending still settles
     assert settled.sequence == 1
+
+
+# --- tables before they are needed, and the worker's priority --------------------------------------------------------
+
+
+def test_a_prebuild_builds_every_depth_in_the_background_and_a_request_meanwhile_is_answered(weighted):
+    from onboard.ocean import ray_tables
+
+    ocean = fresh(weighted)
+    depths = (20.0, 30.0, 90.0)
+    with Ranger(budget_s=60.0) as ranger:
+        ranger.prebuild(ocean, [30.0, 90.0, 20.0, 30.0])  # duplicates build once
+        sequence = ranger.submit(RangeRequest(11, 30.0, 50.0, 1.0, ocean, 1400.0))  # while the tables are built
+        assert ranger.wait_prebuilt(60.0)
+        record = collect(ranger, 1)[0]
+        assert all(ray_tables.holds(ocean, depth) for depth in depths)
+        assert (ranger.stats.tables_prebuilt, ranger.stats.prebuild_errors) == (3, 0)
+        assert record.sequence == sequence and record.reason is None
+        ranger.prebuild(ocean, [5000.0])  # below the bottom: counted, not fatal
+        assert ranger.wait_prebuilt(10.0) and ranger.stats.prebuild_errors == 1
+
+
+def test_the_worker_reports_the_priority_it_got():
+    with Ranger() as ranger:
+        ranger.submit(RangeRequest(1, 100.0, 100.0, 0.5, ISO, 700.0))
+        collect(ranger, 1)
+        assert ranger.stats.priority.startswith(("SCHED_RR", "nice", "normal"))
+    with Ranger(raise_priority=False) as ranger:
+        ranger.submit(RangeRequest(1, 100.0, 100.0, 0.5, ISO, 700.0))
+        collect(ranger, 1)
+        assert ranger.stats.priority == "normal (not asked)"

@@ -92,6 +92,7 @@ class OnboardDaemon:
         # The worker wakes the loop the moment a range is ready, so a range never waits for the next poll.
         self.ranger = Ranger(budget_s=config.ranging.budget_s, criterion=config.ranging.criterion, clock=clock,
                              on_ready=self.link.wake)
+        self._prebuild_tables()
         self.nav_socket = (JsonLineServer(config.paths.socket, on_bad_line=self._on_socket_bad_line)
                            if config.paths.socket else None)
         self.status_socket = StatusServer(config.paths.status_socket, self.health) if config.paths.status_socket else None
@@ -137,6 +138,11 @@ class OnboardDaemon:
         # and typing machinery (about 0.3 s); later ones take a millisecond.
         ocean.medium
         return ocean
+
+    def _prebuild_tables(self) -> None:
+        """The ray tables of every configured beacon depth, built in the background now rather than inside the
+        budget of the first OWTT from each depth (see `Ranger.prebuild`)."""
+        self.ranger.prebuild(self.ocean, {beacon.depth_m for beacon in self.config.beacons})
 
     # -- time
 
@@ -305,6 +311,7 @@ class OnboardDaemon:
             # The old ocean's tables (one per beacon depth, about 11 MiB each for ICEX20) are of no more use: free them
             # now rather than when the cache's budget fills. A range of the old ocean still in flight rebuilds its own.
             ray_tables.discard_other_profiles(self.ocean.profile_hash)
+            self._prebuild_tables()
         dest = self.config.modem.topside_id if dest is None else dest
         self._send_ack(dest, self.codec.encode("Ack", decision.ack_values), attempt=1)
         fields = {"t_s": self.mission_time(), "command": decision.message_name, "result": decision.result,

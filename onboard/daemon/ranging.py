@@ -17,13 +17,29 @@ velocity (unless a newer request already did). A request whose budget ran out be
 not computed at all, so a backlog never builds up behind a slow one.
 
 Time comes from the `clock` given to the Ranger (time.monotonic by default); `poll(now)` may pass it in.
+
+Ray tables before they are needed: the first OWTT from a source depth would otherwise build that depth's ray table
+inside its budget (30-45 ms idle, several times that on a loaded CPU). `prebuild(ocean, source_depths_m)` builds them
+on a thread of its own, off the serial loop and off the ranging worker (the daemon calls it at start and after each
+environment update, with every configured beacon depth). A request that needs a table being built waits for that
+build rather than starting a second one (`RayTableCache`), and still settles within its budget like any other.
+
+Priority: the ranging worker asks the OS for more CPU priority than the rest of the process, so that an OWTT is
+turned into a range promptly on a loaded machine. Tried in order, per thread (Linux: by the thread's native id):
+`SCHED_RR` priority `RT_PRIORITY` (needs CAP_SYS_NICE or an RLIMIT_RTPRIO of at least that, e.g. systemd's
+`LimitRTPRIO=`), then nice `NICE` (needs CAP_SYS_NICE or RLIMIT_NICE, systemd's `LimitNICE=`), then the lowest nice
+RLIMIT_NICE allows. When none is permitted the worker runs at the process's priority; nothing fails. What was
+obtained is `RangerStats.priority` (in the daemon's health report). The prebuild thread keeps the normal priority,
+so building tables never delays a range of a table already built.
 """
 
 from __future__ import annotations
 
 import math
 import numbers
+import os
 import queue
+import resource
 import threading
 import time
 from collections import deque
@@ -38,6 +54,8 @@ __all__ = ["Ranger", "RangeRequest", "RangeRecord", "RangerStats", "RangingError
 
 FALLBACKS = ("last_link", "harmonic")
 REASONS = ("budget", "no_arrivals", "error")
+RT_PRIORITY = 1  # SCHED_RR: above every normal thread, below the kernel's own real-time threads
+NICE = -10
 
 
 class RangingError(Exception):
@@ -125,6 +143,9 @@ class RangerStats:
     errors: int = 0
     late_results: int = 0  # estimates that came back after their fallback
     skipped: int = 0  # requests whose budget ran out before the worker reached them
+    tables_prebuilt: int = 0  # ray tables built (or found built) ahead of their first OWTT
+    prebuild_errors: int = 0
+    priority: str = "not set yet"  # what the worker got from the OS (see the module docstring)
 
 
 @dataclass
@@ -158,7 +179,7 @@ class Ranger:
 
     def __init__(self, budget_s: float = 1.0, criterion: str = "nbc", config: GroupVelocityConfig = GroupVelocityConfig(),
                  clock: Callable[[], float] = time.monotonic, on_ready: Callable[[], None] | None = None,
-                 max_pending: int = 1024):
+                 max_pending: int = 1024, raise_priority: bool = True):
         if not (isinstance(budget_s, (int, float)) and math.isfinite(budget_s) and budget_s > 0):
             raise RangingError(f"budget_s must be a positive number of seconds, got {budget_s!r}")
         if criterion not in CRITERIA:
@@ -180,8 +201,14 @@ class Ranger:
         self._done: list[_Outcome] = []
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._closed = False
+        self._raise_priority = raise_priority
         self._worker = threading.Thread(target=self._work, name="ranger", daemon=True)
         self._worker.start()
+        self._prebuilds: queue.SimpleQueue = queue.SimpleQueue()
+        self._prebuilds_open = 0  # prebuilds asked for and not finished (guarded by _prebuilt)
+        self._prebuilt = threading.Condition()
+        self._prebuilder = threading.Thread(target=self._prebuild_work, name="ranger-prebuild", daemon=True)
+        self._prebuilder.start()
 
     # The caller's side ----------------------------------------------------------------------------------------
 
@@ -238,6 +265,21 @@ class Ranger:
             records.append(record)
         return records
 
+    def prebuild(self, ocean: VirtualOcean, source_depths_m) -> None:
+        """Build the ray tables of `ocean` for these source depths in the background (never blocks). Depths outside
+        the water column are skipped and counted as errors."""
+        if self._closed:
+            raise RangingError("the ranger is closed")
+        depths = tuple(sorted({float(d) for d in source_depths_m}))
+        with self._prebuilt:
+            self._prebuilds_open += 1
+        self._prebuilds.put((ocean, depths))
+
+    def wait_prebuilt(self, timeout_s: float) -> bool:
+        """Wait until every prebuild asked for so far is done; False on timeout. For tests and start-up figures."""
+        with self._prebuilt:
+            return self._prebuilt.wait_for(lambda: self._prebuilds_open == 0, timeout_s)
+
     def next_deadline(self) -> float | None:
         """When the oldest unsettled request runs out of budget (clock time), or None if none is pending."""
         return self._pending[self._order[0]].deadline_s if self._order else None
@@ -259,7 +301,9 @@ class Ranger:
         if not self._closed:
             self._closed = True
             self._queue.put(_STOP)
+            self._prebuilds.put(_STOP)
         self._worker.join(timeout_s)
+        self._prebuilder.join(timeout_s)
 
     def __enter__(self) -> "Ranger":
         return self
@@ -315,7 +359,27 @@ class Ranger:
 
     # The worker -------------------------------------------------------------------------------------------------
 
+    def _prebuild_work(self) -> None:
+        while True:
+            item = self._prebuilds.get()
+            if item is _STOP:
+                return
+            ocean, depths = item
+            for depth in depths:
+                try:
+                    ocean.ray_table(depth, self.config.trace)
+                except Exception:  # noqa: BLE001 - a depth that cannot be traced is the first OWTT's error to report
+                    with self._lock:
+                        self.stats.prebuild_errors += 1
+                    continue
+                with self._lock:
+                    self.stats.tables_prebuilt += 1
+            with self._prebuilt:
+                self._prebuilds_open -= 1
+                self._prebuilt.notify_all()
+
     def _work(self) -> None:
+        self.stats.priority = _raise_thread_priority() if self._raise_priority else "normal (not asked)"
         while True:
             item = self._queue.get()
             if item is _STOP:
@@ -339,3 +403,24 @@ class Ranger:
                 self._done.append(outcome)
             if self._on_ready is not None:
                 self._on_ready()
+
+
+def _raise_thread_priority() -> str:
+    """Ask for more CPU priority for the calling thread (see the module docstring); returns what was obtained."""
+    tid = threading.get_native_id()
+    try:
+        os.sched_setscheduler(tid, os.SCHED_RR, os.sched_param(RT_PRIORITY))
+        return f"SCHED_RR {RT_PRIORITY}"
+    except (AttributeError, PermissionError, OSError):
+        pass
+    floor = 20 - resource.getrlimit(resource.RLIMIT_NICE)[0]  # the lowest nice RLIMIT_NICE allows (20 - limit)
+    current = os.getpriority(os.PRIO_PROCESS, tid)
+    for nice in (NICE, max(NICE, floor)):
+        if nice >= current:
+            continue
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, nice)
+            return f"nice {nice}"
+        except (PermissionError, OSError):
+            continue
+    return f"normal (nice {current}: a higher priority was not permitted)"
