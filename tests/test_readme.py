@@ -64,6 +64,7 @@ RUN_AS = {
     ".venv/bin/python bench/bench_daemon.py": ".venv/bin/python bench/bench_daemon.py --help",
     ".venv/bin/python bench/stress_state_crash.py --kills 100": ".venv/bin/python bench/stress_state_crash.py --help",
     ".venv/bin/python bench/stress_daemon_crash.py --kills 100": ".venv/bin/python bench/stress_daemon_crash.py --help",
+    ".venv/bin/python bench/stress_daemon_faults.py [--minutes 60]": ".venv/bin/python bench/stress_daemon_faults.py --help",
     ".venv/bin/python bench/bench_codec.py": ".venv/bin/python bench/bench_codec.py --help",
     ".venv/bin/python bench/bench_hwsim.py": ".venv/bin/python bench/bench_hwsim.py --help",
     ".venv/bin/python bench/bench_eof.py": ".venv/bin/python bench/bench_eof.py --help",
