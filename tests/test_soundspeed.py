@@ -45,6 +45,33 @@ def test_out_of_range_input_warns_once_and_still_computes():
     assert 1425.0 < first < 1440.0
 
 
+def test_unesco_accepts_polar_water_and_still_warns_below_minus_2_degc():
+    # Arctic water between the freezing point and 0 degC is ordinary: no warning (the paper's fit starts at 0 degC,
+    # the equation is routinely used to -2 degC; see the module docstring).
+    ss._warned.clear()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        ss.unesco(np.array([-1.9, -1.2, 0.5]), np.array([28.0, 31.0, 34.9]), np.array([0.0, 50.0, 300.0]))
+    assert not [w for w in caught if issubclass(w.category, ss.SoundSpeedRangeWarning)]
+    assert ss.outside_validity("unesco", -1.9, 30.0, 10.0) == ()
+    (problem,) = ss.outside_validity("unesco", np.array([-2.5, 1.0]), 30.0, 10.0)
+    assert "temperature spans -2.5..1 degC" in problem and "-2..40" in problem
+
+
+def test_outside_validity_answers_every_call_while_the_warning_comes_once():
+    ss._warned.clear()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        ss.mackenzie(5.0, 20.0, 10.0)
+        ss.mackenzie(5.0, 20.0, 10.0)
+    assert len([w for w in caught if issubclass(w.category, ss.SoundSpeedRangeWarning)]) == 1
+    assert len(ss.outside_validity("mackenzie", 5.0, 20.0, 10.0)) == 1
+    assert len(ss.outside_validity("mackenzie", 5.0, 20.0, 10.0)) == 1
+    # Del Grosso's pressure range is in kg/cm^2; the check converts from dbar as the function does.
+    assert ss.outside_validity("del_grosso", 5.0, 35.0, 9000.0) == ()
+    assert "pressure" in ss.outside_validity("del_grosso", 5.0, 35.0, 9900.0)[0]
+
+
 def test_vectorised_and_scalar_results_agree():
     t, s, z = np.array([0.0, 5.0]), np.array([30.0, 34.0]), np.array([10.0, 500.0])
     vector = ss.unesco(t, s, z)

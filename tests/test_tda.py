@@ -198,25 +198,30 @@ def test_cnv_reads_header_and_computes_sound_speed(tmp_path):
     assert "SBE19plus" in cast.source
 
 
-def test_cnv_errors_name_line_and_column(tmp_path):
+def test_cnv_bad_rows_are_skipped_and_named_and_a_mostly_bad_file_is_refused(tmp_path):
+    cast = load_cnv(_write(tmp_path, "bad.cnv", CNV.replace("    -1.4000", "    -1.4x00")))
+    assert cast.num_samples == 2
+    (warning,) = [w for w in cast.warnings if "unreadable" in w]
+    assert "1 unreadable row(s) skipped (line 14: column t090C: not a number: '-1.4x00')" in warning
+    mostly_bad = CNV.replace("    -1.5000", "    -1.5x00").replace("    -1.4000", "    -1.4x00").replace("-1.2000", "-1.2x00")
     with pytest.raises(CastFileError) as info:
-        load_cnv(_write(tmp_path, "bad.cnv", CNV.replace("    -1.4000", "    -1.4x00")))
-    assert info.value.line == 14 and info.value.column == "t090C"
+        load_cnv(_write(tmp_path, "worse.cnv", mostly_bad))
+    assert info.value.line == 13 and "column t090C: not a number" in str(info.value) and "3 of 4 rows" in str(info.value)
     with pytest.raises(CastFileError, match="no \\*END\\* line"):
         load_cnv(_write(tmp_path, "noend.cnv", "# name 0 = prDM: Pressure\n* no end\n"))
     with pytest.raises(CastFileError, match="noend2.cnv:2: data before the \\*END\\* header line"):
         load_cnv(_write(tmp_path, "noend2.cnv", "# name 0 = prDM: Pressure\n1.0\n"))
-    with pytest.raises(CastFileError, match="bad2.cnv:14: 3 values, the header declares 4 columns"):
-        load_cnv(_write(tmp_path, "bad2.cnv", CNV.replace("     10.000    -1.4000    28.3000  0.000e+00", "10 -1.4 28.3")))
+    short_row = load_cnv(_write(tmp_path, "bad2.cnv", CNV.replace("     10.000    -1.4000    28.3000  0.000e+00", "10 -1.4 28.3")))
+    assert any("line 14: 3 values, the header declares 4 columns" in w for w in short_row.warnings)
 
 
 def test_generic_csv_with_declared_columns(tmp_path):
     text = "# exported by hand\nDepth (m);Speed\n3;1432.5\n10;1433.0\n"
     cast = load_generic_csv(_write(tmp_path, "g.csv", text), columns={"depth_m": "Depth (m)", "c_mps": "Speed"})
     assert list(cast.depth_m) == [3.0, 10.0] and list(cast.c_mps) == [1432.5, 1433.0]
-    with pytest.raises(CastFileError) as info:
-        load_generic_csv(_write(tmp_path, "g2.csv", text + "20;fast\n"), columns={"depth_m": "Depth (m)", "c_mps": "Speed"})
-    assert info.value.line == 5 and "'Speed' (2)" in info.value.column
+    slip = load_generic_csv(_write(tmp_path, "g2.csv", text + "20;fast\n"), columns={"depth_m": "Depth (m)", "c_mps": "Speed"})
+    assert slip.num_samples == 2  # the bad row is skipped and named, the cast kept
+    assert slip.warnings[0] == "1 unreadable row(s) skipped (line 5: column 'Speed': not a number: 'fast')"
     with pytest.raises(CastFileError, match="declared column 'Temp'"):
         load_generic_csv(_write(tmp_path, "g3.csv", text), columns={"depth_m": "Depth (m)", "temperature_c": "Temp",
                                                                      "salinity_psu": "Speed"})

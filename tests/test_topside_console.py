@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import json
+import sys
 import threading
 import time
 from pathlib import Path
@@ -197,9 +198,86 @@ def test_cast_from_files_and_their_errors(tmp_path, options, data_dir):
     assert "declare them" in json.loads(err.getvalue().splitlines()[-1])["error"]
     assert console.execute(f"cast --file {theirs} 'depth_m=Depth (m)' c_mps=SV")
     bad = _cast2_csv(data_dir, tmp_path / "bad.csv", bad_line=7)
-    assert not console.execute(f"cast --file {bad}")
+    assert console.execute(f"cast --file {bad}")  # one bad row is skipped and named, not the whole cast lost
+    record = json.loads(err.getvalue().splitlines()[-1])
+    assert record["warnings"][0] == ("1 unreadable row(s) skipped (line 7: column 'sound_speed_mps': not a number:"
+                                     " 'not-a-number')")
+    assert record["samples"] == len(bad.read_text().splitlines()) - 2  # every data row but line 7
+    garbled = tmp_path / "garbled.csv"
+    garbled.write_text("depth_m,sound_speed_mps\n3,1440.1\n4,x\n5,y\n")
+    assert not console.execute(f"cast --file {garbled}")  # mostly bad: not the file its header says
     message = json.loads(err.getvalue().splitlines()[-1])["error"]
-    assert "bad.csv:7" in message and "sound_speed_mps" in message  # the line and the column
+    assert "garbled.csv:3" in message and "2 of 3 rows unreadable" in message  # the first bad line, the count
+
+
+CASTS = Path(__file__).parent / "data" / "casts"
+
+
+def test_cast_json_carries_the_gridded_casts_record(tmp_path, options):
+    # A script must see what a person sees: where the cast was, how it was read, what was removed or filled in.
+    options.json = True
+    out, err = io.StringIO(), io.StringIO()
+    console = Console(options, ScriptUI(False, err), out=out, err=err)
+    assert console.execute(f"cast --file {CASTS / 'dPIRX003.cnv'}"), err.getvalue()
+    record = json.loads(err.getvalue().splitlines()[-1])
+    gridded = console.gridded
+    assert record["provenance"] == console.cast.provenance and record["provenance"].startswith("dPIRX003.cnv")
+    assert record["warnings"] == list(console.cast.warnings) and record["notes"] == list(gridded.notes)
+    assert record["filled_depths_m"] == gridded.filled_ranges and record["filled_depths_m"].startswith("0-160")
+    assert record["filled_levels_m"][:3] == [0.0, 2.0, 4.0] and record["min_depth_m"] > 160.0
+    assert record["cast"] == "dPIRX003.cnv" and record["eof_set"] == console.eof_set_name  # the console's own keys
+    assert console.execute(f"cast --file {CASTS / 'ctd001.cnv'}")
+    record = json.loads(err.getvalue().splitlines()[-1])
+    assert record["latitude_deg"] == pytest.approx(56 + 52.31 / 60)
+    assert record["longitude_deg"] == pytest.approx(-(164 + 3.02 / 60))
+    assert record["time"] == "2018-04-30T19:11:51+00:00" and record["warnings"] == []
+
+
+def test_cast_text_shows_filled_in_depths_first_after_the_summary(tmp_path, options):
+    out, err = io.StringIO(), io.StringIO()
+    console = Console(options, ScriptUI(False, err), out=out, err=err)
+    assert console.execute(f"cast --file {CASTS / 'dPIRX003.cnv'}"), err.getvalue()
+    lines = out.getvalue().splitlines()
+    assert lines[0].startswith("dPIRX003.cnv (") and lines[1].startswith("  1 m bins to")
+    assert lines[2].startswith("  FILLED IN, NOT MEASURED: 0-160, 179, ")  # before any note
+    assert "(EOF levels 0, 2, 4, 6, 8, 10, 12, 15, 20," in " ".join(lines[2:5])
+    assert all(len(line) < 80 for line in lines)
+    assert console.execute("cast")  # shown again with the cast
+    assert out.getvalue().splitlines()[len(lines) + 2] == lines[2]
+    assert console.execute("cast 2")  # the ICEX20 casts fill nothing in: no such line
+    assert "FILLED IN" not in out.getvalue().split("cast 2 (")[-1]
+
+
+def test_cast_file_rsk_is_read_by_the_rsk_reader(tmp_path, options, monkeypatch):
+    # An .rsk is an SQLite database: the CSV reader would refuse it as binary; the RBR reader says what it needs.
+    options.json = True
+    out, err = io.StringIO(), io.StringIO()
+    console = Console(options, ScriptUI(False, err), out=out, err=err)
+    path = tmp_path / "cast.rsk"
+    path.write_bytes(b"SQLite format 3\x00")
+    with monkeypatch.context() as patch:
+        patch.setitem(sys.modules, "pyrsktools", None)  # as if the rbr extra were not installed
+        assert not console.execute(f"cast --file {path}")
+    assert "pip install 'virtual-ocean[rbr]'" in json.loads(err.getvalue().splitlines()[-1])["error"]
+    assert not console.execute(f"cast --file {path} depth_m=Depth")
+    assert "names its own columns" in json.loads(err.getvalue().splitlines()[-1])["error"]
+
+
+def test_cast_file_rsk_loads_an_rbr_cast(tmp_path, options):
+    pyrsktools = pytest.importorskip("pyrsktools")
+    pressure = [0.5 + 0.5 * i for i in range(120)]  # a 60 m down-cast at 0.5 dbar steps
+    lines = ['"timestamp (ms)","conductivity (mS/cm)","temperature (°C)","pressure (dbar)"']
+    lines += [f"{1583733900000 + 250 * i},{26.0 + 0.01 * p:.4f},{-1.5 + 0.02 * p:.4f},{p + 10.1325:.4f}"
+              for i, p in enumerate(pressure)]
+    (tmp_path / "cast.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    rsk = pyrsktools.RSK.csv2rsk(str(tmp_path / "cast.csv"), model="RBRconcerto", serialID=60662)
+    written = tmp_path / Path(rsk.RSK2RSK(outputDir=str(tmp_path), suffix="concerto")).name
+    options.json = True
+    out, err = io.StringIO(), io.StringIO()
+    console = Console(options, ScriptUI(False, err), out=out, err=err)
+    assert console.execute(f"cast --file {written}"), err.getvalue()
+    record = json.loads(err.getvalue().splitlines()[-1])
+    assert record["source"] == "RBRconcerto" and record["samples"] == 120 and record["deepest_bin_m"] >= 59.0
 
 
 def test_sets_show_and_plot_through_the_console(tmp_path, options):

@@ -4,10 +4,18 @@ All functions are vectorised over numpy arrays (scalars in, scalars out) and tak
 units: temperature in deg C (ITS-90), practical salinity (PSU), depth in metres positive down, pressure in
 decibar (sea pressure, i.e. zero at the surface). Results are in m/s.
 
-Outside an equation's stated validity range the value is still computed and a `SoundSpeedRangeWarning`
-is issued once per equation and variable. The field lesson (ICEX20): a hard salinity check on Mackenzie's
-25-40 PSU range nearly stopped the navigation software when Arctic surface salinities near 28 PSU appeared,
-although the equation is well behaved there.
+Outside an equation's validity range (`VALIDITY`) the value is still computed and a `SoundSpeedRangeWarning`
+is issued once per equation and variable (the vehicle daemon evaluates sound speed per OWTT and must not flood its
+log); `outside_validity` gives the same findings for one set of inputs, every time, for callers that report per
+cast. The field lesson (ICEX20): a hard salinity check on Mackenzie's 25-40 PSU range nearly stopped the navigation
+software when Arctic surface salinities near 28 PSU appeared, although the equation is well behaved there.
+
+UNESCO's temperature range starts at -2 degC, not at the paper's 0 degC. Chen & Millero (1977) fitted 0-40 degC,
+but the equation is the standard one for polar water (the ICEX20 instruments use it under the ice), whose
+temperature lies between 0 degC and the freezing point (-1.6 degC at 29 PSU, -1.9 degC at 35 PSU). There the
+polynomial is a smooth extrapolation: at -1.8 degC it agrees with Del Grosso to 0.03 m/s (30-34 PSU, 0-100 dbar)
+and with Mackenzie, itself fitted down to -2 degC, to 0.2 m/s. A warning for every Arctic cast would teach the
+operator to ignore the warning; below -2 degC (colder than sea water freezes below 37 PSU) it still warns.
 
 Depth <-> pressure uses Saunders (1981), "Practical conversion of pressure to depth", J. Phys. Oceanogr. 11,
 573-574: z = (1 - c1) p - c2 p^2 with c1 = (5.92 + 5.25 sin^2 lat) 1e-3 and c2 = 2.21e-6 (z in m, p in dbar).
@@ -23,6 +31,8 @@ import numpy as np
 
 __all__ = [
     "SoundSpeedRangeWarning",
+    "VALIDITY",
+    "outside_validity",
     "mackenzie",
     "unesco",
     "del_grosso",
@@ -36,22 +46,53 @@ class SoundSpeedRangeWarning(UserWarning):
     """An input lies outside the range over which a sound speed equation was fitted."""
 
 
+#: Validity per equation: (variable, low, high, unit) for temperature, salinity and the third input (depth for
+#: Mackenzie, pressure for the others), in the units the function takes (Del Grosso's pressure in kg/cm^2).
+VALIDITY: dict[str, tuple[tuple[str, float, float, str], ...]] = {
+    "mackenzie": (("temperature", -2.0, 30.0, "degC"), ("salinity", 25.0, 40.0, "PSU"), ("depth", 0.0, 8000.0, "m")),
+    # -2 degC, not the paper's 0 degC: see the module docstring.
+    "unesco": (("temperature", -2.0, 40.0, "degC"), ("salinity", 0.0, 40.0, "PSU"), ("pressure", 0.0, 10000.0, "dbar")),
+    "del_grosso": (("temperature", 0.0, 30.0, "degC"), ("salinity", 30.0, 40.0, "PSU"),
+                   ("pressure", 0.0, 1000.0, "kg/cm^2")),
+}
+
 _warned: set[tuple[str, str]] = set()
 
 
-def _warn_outside(equation: str, name: str, values: np.ndarray, low: float, high: float, unit: str) -> None:
+def _outside(equation: str, name: str, values: np.ndarray, low: float, high: float, unit: str) -> str | None:
     finite = values[np.isfinite(values)]
-    if finite.size == 0 or (equation, name) in _warned:
-        return
+    if finite.size == 0:
+        return None
     vmin, vmax = float(finite.min()), float(finite.max())
-    if vmin < low or vmax > high:
-        _warned.add((equation, name))
-        warnings.warn(
-            f"{equation}: {name} spans {vmin:g}..{vmax:g} {unit}, outside the fitted range {low:g}..{high:g} {unit};"
-            " computing anyway (warned once)",
-            SoundSpeedRangeWarning,
-            stacklevel=3,
-        )
+    if vmin >= low and vmax <= high:
+        return None
+    return f"{equation}: {name} spans {vmin:g}..{vmax:g} {unit}, outside the fitted range {low:g}..{high:g} {unit}"
+
+
+def outside_validity(equation: str, temperature_c, salinity_psu, depth_or_pressure) -> tuple[str, ...]:
+    """Each input of `equation` outside its validity range, as one sentence each (empty when all are inside).
+
+    `depth_or_pressure` is what the equation takes: depth (m) for Mackenzie, sea pressure (dbar) for UNESCO and
+    Del Grosso. Unlike the warning, this answers every call: a reader reports it for each cast it reads.
+    """
+    if equation not in VALIDITY:
+        raise ValueError(f"unknown sound speed equation {equation!r}; choose one of {tuple(VALIDITY)}")
+    (t, s, z), _ = _as_arrays(temperature_c, salinity_psu, depth_or_pressure)
+    if equation == "del_grosso":
+        z = z / 9.80665
+    found = (_outside(equation, name, values, low, high, unit)
+             for values, (name, low, high, unit) in zip((t, s, z), VALIDITY[equation]))
+    return tuple(problem for problem in found if problem)
+
+
+def _warn_outside(equation: str, t: np.ndarray, s: np.ndarray, z: np.ndarray) -> None:
+    for values, (name, low, high, unit) in zip((t, s, z), VALIDITY[equation]):
+        if (equation, name) in _warned:
+            continue
+        problem = _outside(equation, name, values, low, high, unit)
+        if problem:
+            _warned.add((equation, name))
+            warnings.warn(f"{problem}; computing anyway (warned once)", SoundSpeedRangeWarning, stacklevel=3)
 
 
 def _as_arrays(*args):
@@ -71,9 +112,7 @@ def mackenzie(temperature_c, salinity_psu, depth_m):
     35 PSU, 1000 m.
     """
     (t, s, d), scalar = _as_arrays(temperature_c, salinity_psu, depth_m)
-    _warn_outside("mackenzie", "temperature", t, -2.0, 30.0, "degC")
-    _warn_outside("mackenzie", "salinity", s, 25.0, 40.0, "PSU")
-    _warn_outside("mackenzie", "depth", d, 0.0, 8000.0, "m")
+    _warn_outside("mackenzie", t, s, d)
     c = (
         1448.96
         + 4.591 * t
@@ -116,12 +155,11 @@ def _poly_tp(table, t: np.ndarray, p: np.ndarray) -> np.ndarray:
 def unesco(temperature_c, salinity_psu, pressure_dbar):
     """UNESCO / Chen-Millero equation with the Wong & Zhu (1995) ITS-90 coefficients.
 
-    Fitted for T 0..40 deg C, S 0..40 PSU, p 0..10000 dbar (0..1000 bar). Pressure is sea pressure in dbar.
+    Fitted for T 0..40 deg C, S 0..40 PSU, p 0..10000 dbar (0..1000 bar); warns below -2 deg C, not 0 (polar
+    water, see the module docstring). Pressure is sea pressure in dbar.
     """
     (t, s, p_dbar), scalar = _as_arrays(temperature_c, salinity_psu, pressure_dbar)
-    _warn_outside("unesco", "temperature", t, 0.0, 40.0, "degC")
-    _warn_outside("unesco", "salinity", s, 0.0, 40.0, "PSU")
-    _warn_outside("unesco", "pressure", p_dbar, 0.0, 10000.0, "dbar")
+    _warn_outside("unesco", t, s, p_dbar)
     p = p_dbar / 10.0
     c = (
         _poly_tp(_UNESCO_CW, t, p)
@@ -140,9 +178,7 @@ def del_grosso(temperature_c, salinity_psu, pressure_dbar):
     """
     (t, s, p_dbar), scalar = _as_arrays(temperature_c, salinity_psu, pressure_dbar)
     p = p_dbar / 9.80665
-    _warn_outside("del_grosso", "temperature", t, 0.0, 30.0, "degC")
-    _warn_outside("del_grosso", "salinity", s, 30.0, 40.0, "PSU")
-    _warn_outside("del_grosso", "pressure", p, 0.0, 1000.0, "kg/cm^2")
+    _warn_outside("del_grosso", t, s, p)
     dct = 0.5012285e1 * t - 0.551184e-1 * t**2 + 0.221649e-3 * t**3
     dcs = 0.1329530e1 * s + 0.1288598e-3 * s**2
     dcp = 0.1560592 * p + 0.2449993e-4 * p**2 - 0.8833959e-8 * p**3

@@ -46,10 +46,19 @@ TABLE: tuple[Command, ...] = (
     Command("cast", (Arg("N", "cast", optional=True),), "load a CTD cast",
             "cast N            cast N (1-10) of the shared ctd_casts.csv\n"
             "cast --time T     the cast nearest to local time T (AKT, e.g. 2020-03-09T06:05)\n"
-            "cast --file F     a Sea-Bird .cnv, or a CSV with depth_m and sound_speed_mps\n"
-            "                  (or temperature_c and salinity_psu) columns\n"
+            "cast --file F     a Sea-Bird .cnv (UTF-8 or Windows-1252; psi, feet and\n"
+            "                  conductivity converted; flagged rows and sentinels removed;\n"
+            "                  the down-cast kept), an RBR .rsk (needs the rbr extra),\n"
+            "                  or a CSV with depth_m and sound_speed_mps (or temperature_c\n"
+            "                  and salinity_psu) columns; a bad CSV row is skipped and named\n"
+            "cast --file F.csv FIELD=COLUMN ...\n"
+            "                  a CSV with other column names: declare them, FIELD one of\n"
+            "                  depth_m pressure_dbar c_mps temperature_c salinity_psu, e.g.\n"
+            "                  cast --file ctd.csv 'depth_m=Depth (m)' c_mps=SV\n"
+            "                  (quote names with spaces); an error lists the file's header\n"
             "The cast is binned to 1 m and gridded onto the EOF set's depths;\n"
-            "a new cast clears the ranking.",
+            "notes name what the file lacked or held wrong, and depths that were\n"
+            "filled in, not measured. A new cast clears the ranking.",
             handlers.cmd_cast, ("--file", "--time")),
     Command("mode", (Arg("MODE", "mode", optional=True, choices=("thesis", "full")),), "ranking mode",
             "mode thesis   exactly the published TDA (thesis-algorithms section 2),\n"

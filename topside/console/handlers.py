@@ -101,10 +101,7 @@ def _set_cast(console, cast, label: str):
     console.cast, console.cast_label, console.gridded = cast, label, gridded
     console.ranking = None
     console.prepared = None
-    problem = gridded.fit_problem(console.eof_set.num_eofs)
-    text = render.cast_summary(console) + (f"\n  cannot be fitted: {problem}" if problem else "")
-    text += "".join(f"\n  note: {note}" for note in gridded.notes)
-    return _result(text, render.cast_record(console), state=True)
+    return _result(render.cast_text(console), render.cast_record(console), state=True)
 
 
 @_tda_errors
@@ -114,15 +111,16 @@ def cmd_cast(console, words):
     if not words:
         if console.cast is None:
             raise NotReadyError("no cast loaded: `cast N` or `cast --file F`")
-        return _result(render.cast_summary(console), render.cast_record(console), state=True)
+        return _result(render.cast_text(console), render.cast_record(console), state=True)
     if words[0] == "--file":
         if len(words) < 2:
-            raise UsageError("usage: cast --file F.cnv | cast --file F.csv [FIELD=COLUMN ...]")
+            raise UsageError("usage: cast --file F.cnv | F.rsk | F.csv [FIELD=COLUMN ...]")
         path = Path(words[1]).expanduser()
-        if path.suffix.lower() == ".cnv":
+        suffix = path.suffix.lower()
+        if suffix in (".cnv", ".rsk"):  # both name their own channels; an .rsk is a database, not text
             if len(words) > 2:
-                raise UsageError("a .cnv file names its own columns: cast --file F.cnv")
-            cast = tda.load_cnv(path)
+                raise UsageError(f"a {suffix} file names its own columns: cast --file F{suffix}")
+            cast = tda.load_cnv(path) if suffix == ".cnv" else tda.load_rsk(path)
         else:
             try:
                 cast = tda.load_generic_csv(path, _csv_columns(path, words[2:]))

@@ -52,12 +52,16 @@ def jsonable(value):
 
 
 def cast_record(console) -> dict:
+    """The cast's JSON record: the GriddedCast's own record (provenance, position, warnings, notes, filled-in
+    depths) plus what only the console knows (its label, the EOF set, whether the cast can be fitted).
+
+    A script reading `cast --json` must be able to tell measured from filled-in depths and see what the reader
+    removed, exactly as a person reading the text can.
+    """
     cast, gridded = console.cast, console.gridded
-    return jsonable({"cast": console.cast_label, "number": cast.number, "id": cast.id, "source": cast.source,
-                     "time": cast.time, "samples": cast.num_samples, "max_depth_m": float(cast.max_depth_m),
-                     "deepest_bin_m": float(gridded.max_bin_m), "covered_levels": int(gridded.num_covered),
-                     "levels": int(console.eof_set.num_depth), "eof_set": console.eof_set_name,
-                     "fit_problem": gridded.fit_problem(console.eof_set.num_eofs)})
+    return jsonable({**gridded.to_json(), "cast": console.cast_label, "number": cast.number, "id": cast.id,
+                     "max_depth_m": float(cast.max_depth_m), "levels": int(console.eof_set.num_depth),
+                     "eof_set": console.eof_set_name, "fit_problem": gridded.fit_problem(console.eof_set.num_eofs)})
 
 
 def cast_summary(console) -> str:
@@ -66,6 +70,28 @@ def cast_summary(console) -> str:
     return (f"{r['cast']} ({r['source']}{when}): {r['samples']} samples to {r['max_depth_m']:.0f} m\n"
             f"  1 m bins to {r['deepest_bin_m']:.0f} m; {r['covered_levels']} of {r['levels']} levels of"
             f" {r['eof_set']} covered")
+
+
+def filled_line(record: dict) -> str | None:
+    """'  FILLED IN, NOT MEASURED: 0-160, 179 m (EOF levels 0, 10, ... m)', or None when every bin was measured.
+
+    It is the first line after the summary: a profile whose top 160 m were invented must not look measured.
+    """
+    if not record["filled_depths_m"]:
+        return None
+    levels = record["filled_levels_m"]
+    at_levels = f" (EOF levels {', '.join(f'{z:g}' for z in levels)} m)" if levels else " (no EOF level)"
+    return f"  FILLED IN, NOT MEASURED: {record['filled_depths_m']} m{at_levels}"
+
+
+def cast_text(console) -> str:
+    """The summary, the filled-in depths, why the cast cannot be fitted (if so), then every note."""
+    record = cast_record(console)
+    lines = [cast_summary(console), filled_line(record)]
+    if record["fit_problem"]:
+        lines.append(f"  cannot be fitted: {record['fit_problem']}")
+    lines += [f"  note: {note}" for note in record["notes"]]
+    return wrap("\n".join(line for line in lines if line))
 
 
 def _eofs(row) -> str:

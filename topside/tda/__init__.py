@@ -2,7 +2,7 @@
 
 The console (`topside.console`) calls only the names exported here. A session goes:
 
-    casts = load_casts_csv(data_dir / "ctd_casts.csv")          # or load_cnv(path), load_generic_csv(path, columns=...)
+    casts = load_casts_csv(data_dir / "ctd_casts.csv")          # or load_cnv(path), load_rsk(path), load_generic_csv(path, columns=...)
     cast = select_cast(casts, number=2)                         # or time="2020-03-09 06:05"
     eof_set = onboard.acoustics.vofile.read_vo_file(path)
     choices = choose_set(cast, [eof_set, ...])                  # which VO file (thesis Fig. 4.7); choose_set_text()
@@ -38,6 +38,7 @@ from .ingest import (
     load_casts_csv,
     load_cnv,
     load_generic_csv,
+    load_rsk,
     preprocess,
     select_cast,
     sound_speed_from_tsp,
@@ -79,6 +80,7 @@ __all__ = [
     "load_casts_csv",
     "load_cnv",
     "load_generic_csv",
+    "load_rsk",
     "select_cast",
     "preprocess",
     "sound_speed_from_tsp",
