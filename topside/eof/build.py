@@ -49,7 +49,7 @@ import numpy as np
 
 from onboard.acoustics.vofile import EofSet
 
-from .errors import ConfigError, TrainingSetError
+from .errors import ConfigError, TooFewProfilesError, TrainingSetError
 from .grid import ICEX20_LEVELS_M, check_levels, grid_sound_speed
 from .profiles import Profiles
 from .qc import QcConfig, QcCounts, clean_profiles
@@ -175,7 +175,7 @@ class Plan:
 def make_plan(stats: LevelStats, config: BuildConfig) -> Plan:
     levels = check_levels(config.levels_m)
     if stats.profiles == 0:
-        raise TrainingSetError(f"no profile passed quality control ({stats.qc.as_dict()})")
+        raise TooFewProfilesError(0, 2, stats.qc.profiles_in, stats.qc.rejected, "profile(s) passed quality control")
     coverage = stats.count / stats.profiles
     covered = coverage >= config.min_level_coverage
     if covered.sum() < 2:
@@ -282,9 +282,23 @@ class Decomposition:
     profiles: int
 
 
-def decompose_gram(mg: MeanGram, plan: Plan) -> Decomposition:
+def _too_few(left: int, qc: QcCounts | None) -> TooFewProfilesError:
+    qc = qc or QcCounts()
+    return TooFewProfilesError(left, 2, qc.profiles_in, qc.rejected)
+
+
+def _check_variance(eigenvalues: np.ndarray, profiles: int, qc: QcCounts | None) -> None:
+    """Profiles that are all the same cast (copies the duplicate rule could not see) give no EOF: say so, with counts."""
+    if not np.sum(eigenvalues) > 0:
+        qc = qc or QcCounts()
+        raise TooFewProfilesError(1, 2, qc.profiles_in, qc.rejected,
+                                  f"distinct profile(s) (the {profiles} kept have no variance about their mean)")
+
+
+def decompose_gram(mg: MeanGram, plan: Plan, qc: QcCounts | None = None) -> Decomposition:
+    """The mean and EOFs from the Gram blocks; `qc` (every count so far) goes into a too-few-profiles error."""
     if mg.profiles < 2:
-        raise TrainingSetError(f"{mg.profiles} profile(s) left after the coverage and outlier rules; need at least 2")
+        raise _too_few(mg.profiles, qc)
     if np.any(mg.count == 0):
         empty = plan.levels_m[mg.count == 0].tolist()
         raise TrainingSetError(f"no kept profile has data at levels {empty} m")
@@ -293,6 +307,7 @@ def decompose_gram(mg: MeanGram, plan: Plan) -> Decomposition:
     gram = 0.5 * (gram + gram.T)
     eigenvalues, vectors = np.linalg.eigh(gram)
     order = np.argsort(eigenvalues)[::-1]
+    _check_variance(np.maximum(eigenvalues, 0.0), mg.profiles, qc)
     return Decomposition(plan.mean1 + d, np.maximum(eigenvalues[order], 0.0), vectors[:, order].T, mg.profiles)
 
 
@@ -301,10 +316,11 @@ def anomalies(kept: Kept, mean_mps: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(kept.values), kept.values - mean_mps[None, :], 0.0)
 
 
-def decompose_svd(kept: Kept) -> Decomposition:
+def decompose_svd(kept: Kept, qc: QcCounts | None = None) -> Decomposition:
+    """The mean and EOFs from the SVD of the anomalies; `qc` (every count so far) goes into a too-few error."""
     n, num_levels = kept.values.shape
     if n < 2:
-        raise TrainingSetError(f"{n} profile(s) left after the coverage and outlier rules; need at least 2")
+        raise _too_few(n, qc)
     counts = np.isfinite(kept.values).sum(axis=0)
     if np.any(counts == 0):
         raise TrainingSetError(f"no kept profile has data at level indices {np.flatnonzero(counts == 0).tolist()}")
@@ -314,6 +330,7 @@ def decompose_svd(kept: Kept) -> Decomposition:
     _, singular, vt = np.linalg.svd(a, full_matrices=False)
     eigenvalues = np.zeros(num_levels)
     eigenvalues[: singular.size] = singular**2
+    _check_variance(eigenvalues, n, qc)
     shapes = np.zeros((num_levels, num_levels))
     shapes[: vt.shape[0]] = vt
     if vt.shape[0] < num_levels:  # fewer profiles than levels: complete the basis (these EOFs carry no variance)
@@ -595,7 +612,7 @@ def build_from_profiles(profiles: Profiles, config: BuildConfig = BuildConfig(),
     kept = apply_plan(g, plan, config)
     qc = stats.qc + kept.qc
     _progress(progress, f"SVD of {len(kept.values)} x {plan.levels_m.size} anomalies")
-    dec = decompose_svd(kept)
+    dec = decompose_svd(kept, qc)
     shapes = finish_shapes(dec, config)
     ws = pass_weight_stats(kept, dec.mean_mps, shapes)
     kde_plan = make_kde_plan(ws, config)

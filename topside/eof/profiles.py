@@ -7,11 +7,11 @@ handful of flat arrays lets quality control and gridding run vectorised over hun
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Profiles"]
+__all__ = ["Profiles", "merge_counts"]
 
 _SAMPLE_FIELDS = ("depth_m", "temperature_c", "salinity_psu", "sound_speed_mps")
 _PROFILE_FIELDS = ("profile_id", "time", "lat_deg", "lon_deg")
@@ -30,6 +30,9 @@ class Profiles:
     temperature_c: np.ndarray  # (m,)
     salinity_psu: np.ndarray  # (m,)
     sound_speed_mps: np.ndarray  # (m,)
+    # What the reader decided, as counts (e.g. Argo: which variable was used, QC flags rejected): they must reach
+    # the build report, and a reader is the only place that knows them. Summed by `concatenate`.
+    reading: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         n = len(self.profile_id)
@@ -77,26 +80,31 @@ class Profiles:
         return Profiles(
             self.profile_id[keep], self.time[keep], self.lat_deg[keep], self.lon_deg[keep],
             np.concatenate([[0], np.cumsum(counts)]),
-            *(getattr(self, name)[sample_keep] for name in _SAMPLE_FIELDS),
+            *(getattr(self, name)[sample_keep] for name in _SAMPLE_FIELDS), reading=dict(self.reading),
         )
 
     @classmethod
-    def empty(cls) -> "Profiles":
+    def empty(cls, reading: dict | None = None) -> "Profiles":
+        return cls(*cls._empty_arrays(), reading=dict(reading or {}))
+
+    @staticmethod
+    def _empty_arrays() -> tuple:
         nothing = np.empty(0)
-        return cls(np.empty(0, dtype=str), np.empty(0, dtype="datetime64[s]"), nothing, nothing, np.zeros(1, np.int64),
-                   nothing, nothing, nothing, nothing)
+        return (np.empty(0, dtype=str), np.empty(0, dtype="datetime64[s]"), nothing, nothing, np.zeros(1, np.int64),
+                nothing, nothing, nothing, nothing)
 
     @classmethod
     def concatenate(cls, parts: list["Profiles"]) -> "Profiles":
+        reading = merge_counts(p.reading for p in parts)
         parts = [p for p in parts if len(p)]
         if not parts:
-            return cls.empty()
+            return cls(*cls._empty_arrays(), reading=reading)
         counts = np.concatenate([p.num_samples for p in parts])
         return cls(
             np.concatenate([p.profile_id for p in parts]), np.concatenate([p.time for p in parts]),
             np.concatenate([p.lat_deg for p in parts]), np.concatenate([p.lon_deg for p in parts]),
             np.concatenate([[0], np.cumsum(counts)]),
-            *(np.concatenate([getattr(p, name) for p in parts]) for name in _SAMPLE_FIELDS),
+            *(np.concatenate([getattr(p, name) for p in parts]) for name in _SAMPLE_FIELDS), reading=reading,
         )
 
     @classmethod
@@ -114,3 +122,12 @@ class Profiles:
             np.concatenate([[0], np.cumsum(counts)]),
             *(np.concatenate([nan(r, k) for r in records]) for k in _SAMPLE_FIELDS),
         )
+
+
+def merge_counts(parts) -> dict:
+    """The key-wise sum of count dictionaries (reader counts of several files or chunks)."""
+    out: dict = {}
+    for part in parts:
+        for key, count in part.items():
+            out[key] = out.get(key, 0) + int(count)
+    return out

@@ -8,6 +8,11 @@ Per sample (the value is set to NaN and counted; the profile stays):
   thresholds times dc/dT ~ 4.6 m/s per degC, for sound velocimeter data without T and S.
 
 Per profile:
+- *duplicates* (first, before anything else): a profile whose samples (depth, T, S, c) are identical to an earlier
+  one's is removed; counted as ``duplicate_profile`` when time and position also match (the same file given twice,
+  the same ITP profile in two downloads) and as ``duplicate_values`` otherwise (a copy relabelled). Left in, such
+  copies weight the EOFs towards one cast, and a set of copies has no variance at all. Only duplicates inside one
+  chunk are seen: the in-memory build is one chunk; a Dask build sees those within each chunk;
 - *non-monotonic depth* (mixed down- and up-casts, as the ICEX20 RBR casts): ``sort`` re-sorts the samples and
   averages them in ``bin_m`` bins (the TDA bins casts to 1 m), ``reject`` drops the profile;
 - *no valid samples*: nothing left with a sound speed.
@@ -26,7 +31,7 @@ import numpy as np
 from onboard.acoustics.soundspeed import EQUATIONS, SoundSpeedRangeWarning
 
 from .errors import ConfigError
-from .profiles import Profiles
+from .profiles import Profiles, merge_counts
 
 __all__ = ["QcConfig", "QcCounts", "clean_profiles"]
 
@@ -67,6 +72,7 @@ class QcCounts:
     profiles_in: int = 0
     rejected: dict = field(default_factory=dict)
     samples: dict = field(default_factory=dict)
+    reading: dict = field(default_factory=dict)  # the readers' counts (Profiles.reading): variables used, flags
 
     def reject(self, reason: str, count: int) -> None:
         if count:
@@ -77,7 +83,8 @@ class QcCounts:
             self.samples[reason] = self.samples.get(reason, 0) + int(count)
 
     def __add__(self, other: "QcCounts") -> "QcCounts":
-        out = QcCounts(self.profiles_in + other.profiles_in, dict(self.rejected), dict(self.samples))
+        out = QcCounts(self.profiles_in + other.profiles_in, dict(self.rejected), dict(self.samples),
+                       merge_counts([self.reading, other.reading]))
         for reason, count in other.rejected.items():
             out.reject(reason, count)
         for reason, count in other.samples.items():
@@ -90,7 +97,42 @@ class QcCounts:
 
     def as_dict(self) -> dict:
         return {"profiles_in": self.profiles_in, "profiles_rejected": dict(sorted(self.rejected.items())),
-                "samples": dict(sorted(self.samples.items()))}
+                "samples": dict(sorted(self.samples.items())), "reading": dict(sorted(self.reading.items()))}
+
+
+def _fingerprint(values: tuple, with_metadata: tuple = ()) -> bytes:
+    import hashlib
+
+    digest = hashlib.blake2b(digest_size=16)
+    for array in with_metadata + values:
+        digest.update(np.ascontiguousarray(array).tobytes())
+    return digest.digest()
+
+
+def find_duplicates(profiles: Profiles) -> tuple[np.ndarray, np.ndarray]:
+    """Masks (n,) of the profiles that repeat an earlier one: (same time, position and values; same values only).
+
+    NaN compares equal here (as a missing value), so two copies of a file with gaps are still one cast.
+    """
+    same_all = np.zeros(len(profiles), dtype=bool)
+    same_values = np.zeros(len(profiles), dtype=bool)
+    seen_values: set[bytes] = set()
+    seen_all: set[bytes] = set()
+    fields = (profiles.depth_m, profiles.temperature_c, profiles.salinity_psu, profiles.sound_speed_mps)
+    for i in range(len(profiles)):
+        part = slice(profiles.row_start[i], profiles.row_start[i + 1])
+        values = tuple(np.where(np.isnan(f[part]), np.nan, f[part]) for f in fields)  # one NaN bit pattern
+        key = _fingerprint(values)
+        meta = (profiles.time[i:i + 1].astype(np.int64), np.nan_to_num(profiles.lat_deg[i:i + 1], nan=999.0),
+                np.nan_to_num(profiles.lon_deg[i:i + 1], nan=999.0))
+        full = _fingerprint(values, meta)
+        if full in seen_all:
+            same_all[i] = True
+        elif key in seen_values:
+            same_values[i] = True
+        seen_values.add(key)
+        seen_all.add(full)
+    return same_all, same_values
 
 
 def _flag_range(values: np.ndarray, bounds: tuple[float, float]) -> np.ndarray:
@@ -145,9 +187,14 @@ def clean_profiles(profiles: Profiles, config: QcConfig = QcConfig()) -> tuple[P
     Rejected profiles are removed; flagged samples become NaN (a sample keeps its depth if any value survives).
     """
     config.validate()
-    counts = QcCounts(profiles_in=len(profiles))
+    counts = QcCounts(profiles_in=len(profiles), reading=dict(profiles.reading))
     if not len(profiles):
         return profiles, counts
+    same_all, same_values = find_duplicates(profiles)
+    counts.reject("duplicate_profile", int(same_all.sum()))
+    counts.reject("duplicate_values", int(same_values.sum()))
+    if same_all.any() or same_values.any():
+        profiles = profiles.select(~(same_all | same_values))
     owner = profiles.sample_profile
     depth = profiles.depth_m.copy()
     bad_depth = ~np.isfinite(depth) | _flag_range(depth, config.depth_range_m)
