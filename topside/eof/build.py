@@ -147,16 +147,26 @@ class LevelStats:
     squares: np.ndarray
     profiles: int
     qc: QcCounts
+    time_span: tuple = (None, None)  # first and last profile time (datetime64[s]) among them, for reports
 
     def __add__(self, other: "LevelStats") -> "LevelStats":
         return LevelStats(self.count + other.count, self.total + other.total, self.squares + other.squares,
-                          self.profiles + other.profiles, self.qc + other.qc)
+                          self.profiles + other.profiles, self.qc + other.qc, _span(self.time_span, other.time_span))
+
+
+def _span(*spans) -> tuple:
+    """The (first, last) time over several (first, last) pairs; None where no time is known."""
+    known = [t for span in spans for t in span if t is not None]
+    return (min(known), max(known)) if known else (None, None)
 
 
 def pass_level_stats(g: Gridded) -> LevelStats:
     present = np.isfinite(g.values)
     shifted = np.where(present, g.values - C_REF_MPS, 0.0)
-    return LevelStats(present.sum(axis=0).astype(np.float64), shifted.sum(axis=0), (shifted**2).sum(axis=0), len(g.values), g.qc)
+    times = g.time[~np.isnat(g.time)]
+    span = (times.min(), times.max()) if times.size else (None, None)
+    return LevelStats(present.sum(axis=0).astype(np.float64), shifted.sum(axis=0), (shifted**2).sum(axis=0), len(g.values),
+                      g.qc, span)
 
 
 @dataclass(frozen=True, eq=False)
@@ -170,6 +180,7 @@ class Plan:
     std1: np.ndarray  # at covered levels; NaN elsewhere
     profiles_qc: int
     fill: dict
+    time_span: tuple = (None, None)
 
 
 def make_plan(stats: LevelStats, config: BuildConfig) -> Plan:
@@ -198,7 +209,7 @@ def make_plan(stats: LevelStats, config: BuildConfig) -> Plan:
         "deepest_covered_m": float(levels[last]),
         "deep_gradient_per_s": config.deep_gradient_per_s,
     }
-    return Plan(levels, covered, coverage, mean1, std1, stats.profiles, fill)
+    return Plan(levels, covered, coverage, mean1, std1, stats.profiles, fill, stats.time_span)
 
 
 def fill_uncovered(values: np.ndarray, covered: np.ndarray, levels_m: np.ndarray, gradient_per_s: float) -> np.ndarray:
@@ -556,6 +567,7 @@ def assemble(dec: Decomposition, shapes: Shapes, ws: WeightStats, kde_plan: KdeP
         "qc": qc.as_dict(),
         "profiles_after_qc": plan.profiles_qc,
         "profiles_used": dec.profiles,
+        "time_span_utc": [None if t is None else f"{t}Z" for t in plan.time_span],  # of the profiles after QC
         "levels_m": plan.levels_m.tolist(),
         "level_coverage": np.round(plan.coverage, 4).tolist(),
         "covered_levels": int(plan.covered.sum()),

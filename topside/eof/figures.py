@@ -9,7 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_build", "plot_ducts", "plot_split", "plot_kmeans", "plot_bootstrap", "plot_ray_cloud"]
+from ..figure_text import padded_limits
+
+__all__ = ["plot_build", "build_figures", "build_title", "plot_ducts", "plot_split", "plot_kmeans", "plot_bootstrap", "plot_ray_cloud"]
 
 PALETTE = ["#0072B2", "#E69F00", "#009E73", "#D55E00", "#CC79A7", "#56B4E9", "#F0E442", "#000000", "#999999"]
 
@@ -30,53 +32,78 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+def build_title(result) -> str:
+    """'EOF set from Argo x.nc: 8 profiles, 2003-08-13 08:47 to 2003-10-22 08:05 UTC': what was built, from when."""
+    from ..figure_text import utc_span_label
+
+    report = result.report
+    first, last = report.get("time_span_utc", [None, None])
+    span = utc_span_label([t.rstrip("Z") for t in (first, last) if t]) if first else "times unknown"
+    return f"EOF set from {report['inputs']}: {report['profiles_used']} profiles, {span}"
+
+
 def plot_build(result, folder: Path) -> list[Path]:
     """The mean profile and EOF shapes (with variance explained), and each EOF's weight KDE."""
+    shapes, kdes = build_figures(result)
+    return [_save(shapes, folder / "eof_shapes.png"), _save(kdes, folder / "eof_kdes.png")]
+
+
+def build_figures(result) -> tuple:
+    """The two build figures as matplotlib figures (shapes, KDEs), for `plot_build` and the figure tests."""
+    import textwrap
+
     plt = _pyplot()
     eof_set, report = result.eof_set, result.report
     depth = eof_set.depth_m
     k = eof_set.num_eofs
-    fig, axes = plt.subplots(1, 3, figsize=(13, 6), gridspec_kw={"width_ratios": [1, 1.4, 1.4]})
+    title = textwrap.fill(build_title(result), 150)
+    fig, axes = plt.subplots(1, 3, figsize=(13, 6.4), gridspec_kw={"width_ratios": [1, 1.4, 1.4]})
     ax = axes[0]
-    ax.plot(eof_set.baseval_mps, depth, color="k", marker=".")
+    ax.plot(eof_set.baseval_mps, depth, color="k", marker=".", label="baseval (training mean)")
     ax.set_xlabel("mean sound speed (m/s)")
     ax.set_ylabel("depth (m)")
+    ax.set_xlim(*padded_limits(eof_set.baseval_mps, min_span=2.0))
     ax.set_title("baseval (training mean)", fontsize=10)
+    ax.legend(fontsize=8, loc="lower left")
     for ax, limit in ((axes[1], 500.0), (axes[2], depth[-1])):
+        shown = depth <= limit
         for e in range(k):
             ax.plot(eof_set.eofs[e], depth, marker=".", ms=4, color=PALETTE[e % len(PALETTE)],
                     label=f"EOF {e + 1}: {report['variance_fraction'][e]:.1%}")
-        ax.axvline(0.0, color="0.6", lw=0.8)
+        ax.axvline(0.0, color="0.6", lw=0.8, label="zero")
+        ax.set_xlim(*padded_limits(eof_set.eofs[:, shown], include=0.0, min_span=0.1))
         ax.set_ylim(limit, 0)
+        ax.set_ylabel("depth (m)")
         ax.set_xlabel("EOF value (dimensionless)")
         ax.set_title(f"EOF shapes, 0-{limit:g} m", fontsize=10)
+        ax.legend(fontsize=8, loc="lower right", title=f"K = {k}, {report['cumulative_variance'][k - 1]:.1%} total",
+                  title_fontsize=8)
     axes[0].set_ylim(depth[-1], 0)
-    axes[2].legend(fontsize=8, loc="lower right", title=f"K = {k}, {report['cumulative_variance'][k - 1]:.1%} total",
-                   title_fontsize=8)
-    import textwrap
-
-    fig.suptitle(textwrap.fill(f"{report['profiles_used']} profiles; {report['k_rule']['explanation']}", 160), fontsize=9)
+    fig.suptitle(title + "\n" + textwrap.fill(report["k_rule"]["explanation"], 160), fontsize=9)
     fig.tight_layout()
-    paths = [_save(fig, folder / "eof_shapes.png")]
+    shapes = fig
 
     cols = min(k, 4)
     rows = int(np.ceil(k / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows), squeeze=False)
+    width_in = max(3.2 * cols, 5.0)
+    fig, axes = plt.subplots(rows, cols, figsize=(width_in, 2.6 * rows + 1.0), squeeze=False)
     for e in range(rows * cols):
         ax = axes[e // cols][e % cols]
         if e >= k:
             ax.axis("off")
             continue
         x, f = eof_set.kde_weight_mps[e], eof_set.kde_density[e]
-        ax.fill_between(x, f, color=PALETTE[e % len(PALETTE)], alpha=0.35)
-        ax.plot(x, f, color=PALETTE[e % len(PALETTE)])
+        label = f"EOF {e + 1} weight KDE"
+        ax.fill_between(x, f, color=PALETTE[e % len(PALETTE)], alpha=0.35, label="_" + label)  # the same entry
+        ax.plot(x, f, color=PALETTE[e % len(PALETTE)], label=label)
         std = report["weights"]["std_mps"][e]
         ax.set_title(f"EOF {e + 1}: std {std:.2f} m/s, skew {report['weights']['skewness'][e]:.2f}", fontsize=9)
         ax.set_xlabel("weight (m/s)", fontsize=8)
-    fig.suptitle("KDE of the training weights (100 points, Silverman bandwidth)", fontsize=10)
+        ax.set_ylabel("density (1/(m/s))", fontsize=8)
+        ax.legend(fontsize=7, loc="upper right")
+    fig.suptitle(textwrap.fill(title, int(14 * width_in)) + "\nKDE of the training weights (Silverman bandwidth)", fontsize=9)
     fig.tight_layout()
-    paths.append(_save(fig, folder / "eof_kdes.png"))
-    return paths
+    return shapes, fig
 
 
 def _box_by(ax, groups: dict, label: str):
