@@ -35,6 +35,16 @@ takes the turn out of the prediction. Velocities arrive every second or so, rang
 arrival (the beacon's data packet comes after its timed cycle-init), so velocities are held for `velocity_hold_s`
 and applied in time order just before the range they precede: the filter never has to run backwards.
 
+Position fixes (`update_fix`): a GPS fix at the surface, a USBL fix relayed from topside, a buoy's own GPS, as
+x, y in the camp frame with a 1-sigma per axis. A fix that agrees with the filter (chi-square, 2 dof, p = 0.001) is
+fused as a linear measurement; one that disagrees resets the position to it (the filter had diverged), keeping the
+velocity but not trusting it. A fix before the first range initialises the filter.
+
+Recovering without three beacons: a range-only filter that hears one or two beacons can slide along their range
+circles and then gate every range of a beacon it hears again. When `reset_after_gated` of the last `reset_window`
+ranges were gated and no least-squares fix can settle the question, the covariance is multiplied by
+`inflation_factor`: the filter admits it no longer knows where it is, the next ranges pass the gate and pull it back.
+
 The horizontal 1-sigma uncertainty is ``sqrt(σx² + σy²)`` (DRMS), VehicleStatus.position_uncertainty.
 """
 
@@ -48,7 +58,7 @@ import numpy as np
 
 from .chisquare import chi2_quantile
 
-__all__ = ["NavigatorConfig", "NavEstimate", "NavCounters", "RangeUpdate", "Navigator", "NavigationError",
+__all__ = ["NavigatorConfig", "NavEstimate", "NavCounters", "RangeUpdate", "FixUpdate", "Navigator", "NavigationError",
            "horizontal_from_slant"]
 
 
@@ -81,10 +91,11 @@ class NavigatorConfig:
     history: int = 64  # ranges kept for least squares (bounded)
     velocity_interval_s: float = 10.0  # velocity samples are averaged over this long, then fused once
     velocity_hold_s: float = 15.0  # velocities wait this long for a late range before they are applied
+    inflation_factor: float = 4.0  # covariance multiplier after repeated gating with no fix to reset from (2x sigma)
 
     def __post_init__(self) -> None:
         for name in ("accel_psd_m2ps3", "gate_chi2", "fresh_window_s", "speed_sigma_mps", "max_fix_sigma_m", "max_lag_s",
-                     "velocity_interval_s", "velocity_hold_s"):
+                     "velocity_interval_s", "velocity_hold_s", "inflation_factor"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise NavigationError(f"NavigatorConfig.{name} must be finite and > 0, got {value!r}")
@@ -112,6 +123,15 @@ class NavEstimate:
         """Horizontal range (m) from this position to a beacon: the seed q̂ of the group velocity method."""
         return math.hypot(self.x_m - float(beacon_xy_m[0]), self.y_m - float(beacon_xy_m[1]))
 
+    def range_sigma_to(self, beacon_xy_m) -> float:
+        """1-sigma (m) of `range_to`: the position covariance along the line of sight (its DRMS on the beacon)."""
+        dx, dy = self.x_m - float(beacon_xy_m[0]), self.y_m - float(beacon_xy_m[1])
+        distance = math.hypot(dx, dy)
+        if distance < 1e-6:
+            return self.sigma_h_m
+        u = np.array([dx, dy]) / distance
+        return math.sqrt(max(float(u @ self.covariance[:2, :2] @ u), 0.0))
+
 
 @dataclass
 class NavCounters:
@@ -125,6 +145,10 @@ class NavCounters:
     velocities_superseded: int = 0  # averages held, then overtaken by a fix or a range at a later time
     fixes: int = 0  # least-squares fixes used (initialisations and resets)
     resets: int = 0  # of which resets of a diverged filter
+    inflations: int = 0  # covariance inflations after repeated gating (no least-squares fix possible)
+    position_fixes: int = 0  # external position fixes fused (GPS, USBL)
+    position_fix_resets: int = 0  # external fixes that reset a filter they disagreed with (or initialised it)
+    position_fixes_refused: int = 0  # non-finite, sigma <= 0, or older than the filter time
 
 
 @dataclass(frozen=True)
@@ -138,6 +162,19 @@ class RangeUpdate:
     predicted_m: float | None
     nis: float | None
     outcome: str
+
+
+@dataclass(frozen=True)
+class FixUpdate:
+    """What happened to one position fix: `outcome` is fused, reset, initialised or refused (`reason` says why)."""
+
+    t_s: float
+    x_m: float
+    y_m: float
+    sigma_m: float
+    nis: float | None
+    outcome: str
+    reason: str = ""
 
 
 @dataclass(frozen=True)
@@ -260,8 +297,10 @@ class Navigator:
         nis = innovation**2 / S
         if nis > self.config.gate_chi2:
             self._recent_gated.append(True)
-            if sum(self._recent_gated) >= self.config.reset_after_gated and self._try_fix(t_s, reset=True):
-                return self._outcome(t_s, key, range_m, sigma_m, predicted, nis, "fix", True)
+            if sum(self._recent_gated) >= self.config.reset_after_gated:
+                if self._try_fix(t_s, reset=True):
+                    return self._outcome(t_s, key, range_m, sigma_m, predicted, nis, "fix", True)
+                self._inflate()
             return self._outcome(t_s, key, range_m, sigma_m, predicted, nis, "gated", False)
         K = self.P @ H / S
         self.x = self.x + K * innovation
@@ -269,6 +308,58 @@ class Navigator:
         self.P = A @ self.P @ A.T + np.outer(K, K) * sigma_m**2
         self._recent_gated.append(False)
         return self._outcome(t_s, key, range_m, sigma_m, predicted, nis, "accepted", True)
+
+    def _inflate(self) -> None:
+        """Repeated gating and no fix to reset from: widen the covariance (see the module docstring)."""
+        self.P = self.P * self.config.inflation_factor
+        self.counters.inflations += 1
+        self._recent_gated.clear()
+
+    def update_fix(self, t_s: float, x_m: float, y_m: float, sigma_m: float) -> FixUpdate:
+        """Take one position fix (m east and north of the camp, 1-sigma `sigma_m` per axis) made at `t_s`."""
+        values = (t_s, x_m, y_m, sigma_m)
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values) \
+                or not sigma_m > 0:
+            self.counters.position_fixes_refused += 1
+            return FixUpdate(float("nan"), float("nan"), float("nan"), float("nan"), None, "refused",
+                             "t_s, x_m, y_m and sigma_m must be finite numbers, sigma_m > 0")
+        t_s, x_m, y_m, sigma_m = (float(v) for v in values)
+        if not self.initialised:
+            velocity = self._fresh_velocity(t_s)
+            vx, vy = velocity[0] if velocity is not None else (0.0, 0.0)
+            sigma_v = math.sqrt(velocity[1][0, 0]) if velocity is not None else None
+            self.initialize(t_s, x_m, y_m, sigma_m, vx, vy, sigma_v)
+            self.counters.position_fix_resets += 1
+            return FixUpdate(t_s, x_m, y_m, sigma_m, None, "initialised")
+        if t_s < self.t_s - self.config.max_lag_s:
+            self.counters.position_fixes_refused += 1
+            return FixUpdate(t_s, x_m, y_m, sigma_m, None, "refused", f"older than the filter time by {self.t_s - t_s:.1f} s")
+        self._apply_velocities_until(t_s, close_open_average=True)
+        self.predict(t_s)
+        R = np.eye(2) * sigma_m**2
+        innovation = np.array([x_m, y_m]) - self.x[:2]
+        S = self.P[:2, :2] + R
+        nis = float(innovation @ np.linalg.solve(S, innovation))
+        if nis > chi2_quantile(1 - self.config.fix_p_value, 2):
+            # The filter disagrees with where the vehicle is: it diverged. Start again from the fix; its velocity
+            # came from the same diverged filter, so keep it but widen its uncertainty.
+            self.x[:2] = (x_m, y_m)
+            P = np.zeros((4, 4))
+            P[:2, :2] = R
+            P[2:, 2:] = np.maximum(self.P[2:, 2:], np.eye(2) * self.config.speed_sigma_mps**2)
+            self.P = P
+            self._recent_gated.clear()
+            self.counters.position_fix_resets += 1
+            return FixUpdate(t_s, x_m, y_m, sigma_m, nis, "reset")
+        H = np.zeros((2, 4))
+        H[0, 0] = H[1, 1] = 1.0
+        K = np.linalg.solve(S, H @ self.P).T
+        self.x = self.x + K @ innovation
+        A = np.eye(4) - K @ H
+        self.P = A @ self.P @ A.T + K @ R @ K.T
+        self._recent_gated.clear()
+        self.counters.position_fixes += 1
+        return FixUpdate(t_s, x_m, y_m, sigma_m, nis, "fused")
 
     def update_velocity(self, t_s: float, vx_mps: float, vy_mps: float, sigma_mps: float) -> bool:
         """Take one velocity measurement (m/s east and north, 1-sigma `sigma_mps` per axis) made at `t_s`.
