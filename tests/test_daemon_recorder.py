@@ -31,6 +31,7 @@ SAMPLE = {
     "nav": {"t_s": 1583858288.4, "x_m": -12.5, "y_m": 7.25, "vx_mps": 1.5, "vy_mps": 0.0, "sigma_h_m": 4.2,
             "outcome": "accepted", "covariance": np.eye(4)},
     "velocity": {"t_s": 1583858289.0, "vx_mps": 1.49, "vy_mps": 0.013, "sigma_mps": 0.05},
+    "fix": {"t_s": 1583858290.0, "x_m": -11.0, "y_m": 6.5, "sigma_m": 3.0, "outcome": "fused", "nis": 0.4},
     "environment": {"result": "ACCEPTED", "state": MappingProxyType({"eof_set_id": 4162980171, "sequence": 3})},
     "event": {"what": "reconnected", "after_s": 1.2},
 }

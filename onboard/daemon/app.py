@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import math
 import os
 import select
 import signal
@@ -35,15 +34,14 @@ from .instance import InstanceError, StateDirLock
 from .jsonlog import log_event
 from .keyfile import read_key
 from .link import SerialLink
-from .navigation import Navigator, NavigatorConfig
-from .ranging import RangeRequest, Ranger
+from .pipeline import BeaconReception, Refused, SocketLineRefused, VehiclePipeline
+from .ranging import Ranger
 from .recorder import Recorder, RecorderError
 from .session import ModemSession, Priority
 from .session_config import SessionConfig, TxWindow
 from .transitions import Link
 from .sockets import JsonLineServer, StatusServer
 from .state import EnvironmentKeeper, EnvironmentState, StateStore, load_eof_sets, ocean_of, weight_bounds
-from .traveltime import TravelTimeRefused, owtt_from_toa
 
 __all__ = ["OnboardDaemon", "run_daemon"]
 
@@ -72,7 +70,7 @@ class OnboardDaemon:
             "receptions", "beacon_pings", "owtt_unsynced", "owtt_refused", "ranges_out", "fallbacks", "nav_updates",
             "nav_gated", "nav_unused", "commands", "commands_accepted", "commands_rejected", "acks_sent", "acks_failed",
             "status_sent", "status_failed", "handler_errors", "socket_messages", "socket_bad_depths", "record_errors",
-            "velocities_in", "velocities_refused")}
+            "velocities_in", "velocities_refused", "fixes_in", "fixes_refused")}
         self.refusals: dict[str, int] = {}
         self.started_mono = clock()
         # First, before anything is read or written: one daemon per state folder.
@@ -97,9 +95,9 @@ class OnboardDaemon:
                                         Authenticator(key) if key else None, env.kde_margin, initial,
                                         bad_state=env.bad_state, command_window_s=config.security.command_window_s)
         self.ocean = self._ocean_for(self.keeper.state)
-        self.nav = Navigator(NavigatorConfig(accel_psd_m2ps3=config.navigation.process_noise_mps2,
-                                             gate_chi2=config.navigation.gate_chi2))
-        self.depth_m = config.navigation.depth_m
+        self.pipeline = VehiclePipeline(config)  # the vehicle's logic; everything here around it is I/O
+        self._mission_time_known = False
+        self._last_socket_read_mono = clock()
         self.recorder: Recorder | None = None
         self.recorder_problem = ""
         self._next_recorder_try = clock()
@@ -213,10 +211,19 @@ class OnboardDaemon:
     def mission_time(self) -> float | None:
         """Modem UTC now (POSIX s), or None before the modem has told the time (see `ModemClock`)."""
         now = self.session.utc_now(self.clock())
-        if now is not None and self.keeper.not_before_s is None:
-            # The daemon's start in the modem's clock: while no replay mark survives, older commands are refused.
-            self.keeper.set_not_before(now - (self.clock() - self.started_mono))
+        if now is not None and not self._mission_time_known:
+            self._mission_time_known = True
+            self._on_mission_time_known(now)
         return now
+
+    def _on_mission_time_known(self, now: float) -> None:
+        """The modem has told the time for the first time: the replay guard learns when this daemon started (while
+        no replay mark survives, older commands are refused), and a configured start position starts the filter."""
+        self.keeper.set_not_before(now - (self.clock() - self.started_mono))
+        started = self.pipeline.start_at(now)
+        if started is not None:
+            self._record("event", what="nav_initialised", **started)
+            log_event(log, logging.INFO, "nav_initialised", "navigation started from the configured position", **started)
 
     # -- session events
 
@@ -247,23 +254,18 @@ class OnboardDaemon:
             log_event(log, level, "link_" + type(event).__name__.lower(), type(event).__name__.lower(), detail=repr(event))
             if isinstance(event, Ready) and self.next_status_utc_s is None and self.mission_time() is not None:
                 self.next_status_utc_s = self.mission_time() + self.config.navigation.status_interval_s
-            if isinstance(event, Ready):
-                self._start_from_initial_position()
         else:
             self._record("event", what="modem", kind=type(event).__name__, detail=repr(event))
 
-    def _start_from_initial_position(self) -> None:
-        """A configured start position (a GPS fix before the dive) initialises the filter once mission time is known,
-        instead of waiting for three beacons. It is recorded, so that a log replay starts from it too."""
-        cfg = self.config.navigation
-        now = self.mission_time()
-        if cfg.initial_position_m is None or self.nav.initialised or now is None:
-            return
-        x_m, y_m = cfg.initial_position_m
-        self.nav.initialize(now, x_m, y_m, cfg.initial_sigma_m)
-        self._record("event", what="nav_initialised", t_s=now, x_m=x_m, y_m=y_m, sigma_m=cfg.initial_sigma_m)
-        log_event(log, logging.INFO, "nav_initialised", "navigation started from the configured position", x_m=x_m,
-                  y_m=y_m, sigma_m=cfg.initial_sigma_m)
+    @property
+    def nav(self):
+        return self.pipeline.nav
+
+    @property
+    def depth_m(self) -> float:
+        return self.pipeline.depth_m
+
+
 
     def _on_reception(self, rx: Reception) -> None:
         self.counters["receptions"] += 1
@@ -293,52 +295,27 @@ class OnboardDaemon:
     def _on_beacon_ping(self, rx: Reception, ping: dict) -> None:
         self.counters["beacon_pings"] += 1
         beacon_id = int(ping.get("beacon_id", rx.src if rx.src is not None else -1))
-        table = self.config.beacon(beacon_id)
-        toa = rx.cycle_toa_utc_s  # rate 0: the cycle-init packet left on the PPS edge, not the data packet
-        if rx.unsynced_reason == "no_cacst":  # lost or timed out: no clock status was heard, so not "unsynced"
-            self.counters["owtt_refused"] += 1
-            self.refusals["no_cacst"] = self.refusals.get("no_cacst", 0) + 1
-            self._record("event", what="owtt_refused", beacon=beacon_id, reason="no_cacst")
-            log_event(log, logging.WARNING, "owtt_refused", "the reception's $CACST never came (lost or timed out): no TOA,"
-                      " no range", beacon=beacon_id, reason="no_cacst")
+        # rate 0: the cycle-init packet left on the PPS edge, not the data packet
+        reception = BeaconReception(beacon_id, rx.cycle_toa_utc_s, rx.synced, rx.unsynced_reason, ping)
+        outcome = self.pipeline.on_reception(reception, self.ocean)
+        if isinstance(outcome, Refused):
+            self._refuse(outcome, rx)
             return
-        if not rx.synced or toa is None:
-            self.counters["owtt_unsynced"] += 1
-            self._record("event", what="owtt_refused", beacon=beacon_id, reason="unsynced", detail=rx.unsynced_reason,
-                         clock=repr(rx.clock))
-            log_event(log, logging.WARNING, "owtt_unsynced", "reception not PPS-synchronised: no range", beacon=beacon_id,
-                      detail=rx.unsynced_reason, clock=repr(rx.clock))
-            return
-        # The payload is the beacon's own word on where it is; the table is the fallback.
-        x = ping.get("x", table.x_m if table else None)
-        y = ping.get("y", table.y_m if table else None)
-        depth = ping.get("depth", table.depth_m if table else None)
-        travel = owtt_from_toa(toa, table.slot if table else None, self.config.schedule, ping.get("time"),
-                               self.config.ranging.max_owtt_s)
-        if isinstance(travel, TravelTimeRefused) or x is None:
-            reason = travel.reason if isinstance(travel, TravelTimeRefused) else "unknown_beacon"
-            self.counters["owtt_refused"] += 1
-            self.refusals[reason] = self.refusals.get(reason, 0) + 1
-            self._record("event", what="owtt_refused", beacon=beacon_id, reason=reason, toa_utc_s=toa)
-            log_event(log, logging.WARNING, "owtt_refused", "travel time refused", beacon=beacon_id, reason=reason,
-                                                      detail=getattr(travel, "detail", ""))
-            return
-        seed = self._seed_range(x, y, travel.owtt_s, depth, toa)
-        request = RangeRequest(beacon_id=beacon_id, source_depth_m=float(depth), receiver_depth_m=self.depth_m,
-                               owtt_s=travel.owtt_s, ocean=self.ocean, seed_range_m=seed, toa_time_s=toa)
-        request_id = self.ranger.submit(request)
-        self.pending[request_id] = {"beacon": beacon_id, "x": float(x), "y": float(y), "depth": float(depth),
-                                    "toa_utc_s": toa, "tx_utc_s": travel.transmit_time_s, "seed_m": seed}
-        self._record("owtt", request=request_id, beacon=beacon_id, t_s=toa, owtt_s=travel.owtt_s,
-                     tx_utc_s=travel.transmit_time_s, beacon_x_m=float(x), beacon_y_m=float(y),
-                     source_depth_m=float(depth), receiver_depth_m=self.depth_m, seed_range_m=seed,
-                     profile_hash=self.ocean.profile_hash, snr_in_db=rx.snr_in_db)
+        request_id = self.ranger.submit(outcome.request)
+        self.pending[request_id] = outcome.inputs
+        self._record("owtt", request=request_id, **outcome.inputs, snr_in_db=rx.snr_in_db)
 
-    def _seed_range(self, x: float, y: float, owtt_s: float, source_depth_m: float, t_s: float) -> float:
-        """q-hat: the horizontal range from the predicted position, or OWTT x the harmonic-mean speed before a fix."""
-        if self.nav.initialised:
-            return max(1.0, self.nav.estimate(t_s).range_to((x, y)))
-        return max(1.0, owtt_s * self.ocean.harmonic_mean_speed(source_depth_m, self.depth_m))
+    def _refuse(self, refused: Refused, rx: Reception) -> None:
+        self.counters[refused.counter] += 1
+        if refused.counter == "owtt_refused":
+            self.refusals[refused.reason] = self.refusals.get(refused.reason, 0) + 1
+        self._record("event", what="owtt_refused", beacon=refused.beacon_id, reason=refused.reason,
+                     detail=refused.detail, toa_utc_s=rx.cycle_toa_utc_s, clock=repr(rx.clock))
+        message = {"unsynced": "reception not PPS-synchronised: no range",
+                   "no_cacst": "the reception's $CACST never came (lost or timed out): no TOA, no range"}
+        log_event(log, logging.WARNING, "owtt_unsynced" if refused.reason == "unsynced" else "owtt_refused",
+                  message.get(refused.reason, "travel time refused"), beacon=refused.beacon_id, reason=refused.reason,
+                  detail=refused.detail)
 
     def _on_range(self, record) -> None:
         inputs = self.pending.pop(record.sequence, None)
@@ -347,25 +324,22 @@ class OnboardDaemon:
         self.counters["ranges_out"] += 1
         if record.fallback:
             self.counters["fallbacks"] += 1
-        sigma = self.config.ranging.fallback_sigma_m if record.fallback else self.config.ranging.range_sigma_m
-        accepted = self.nav.update_range(inputs["toa_utc_s"], (inputs["x"], inputs["y"]), record.range_m, sigma,
-                                         beacon_id=inputs["beacon"])
-        outcome = self.nav.last_update.outcome if self.nav.last_update else "invalid"
-        # Used (fused or part of a fix), refused by the gate, or not used for another reason (waiting for the
-        # first fix, stale, invalid): navigation_counters in the health report break the last down.
-        self.counters["nav_updates" if accepted else "nav_gated" if outcome == "gated" else "nav_unused"] += 1
-        estimate = self.nav.estimate(inputs["toa_utc_s"]) if self.nav.initialised else None
-        fields = {"request": record.sequence, "beacon": inputs["beacon"], "t_s": inputs["toa_utc_s"],
+        step = self.pipeline.navigate(record, inputs)
+        self.counters[step.counter] += 1
+        fields = {"request": record.sequence, "beacon": inputs["beacon"], "t_s": inputs["t_s"],
                   "tx_utc_s": inputs["tx_utc_s"], "owtt_s": record.owtt_s, "range_m": record.range_m,
                   "group_velocity_mps": record.group_velocity_mps, "criterion": record.criterion,
                   "bounces": record.bounces, "fallback": record.fallback, "reason": record.reason,
-                  "latency_s": record.latency_s, "profile_hash": record.profile_hash, "nav_outcome": outcome}
+                  "latency_s": record.latency_s, "profile_hash": record.profile_hash, "nav_outcome": step.outcome,
+                  "sigma_m": step.sigma_m, "ambiguity_m": record.ambiguity_m,
+                  "class_probability": record.class_probability}
         self._record("range", **fields)
         log_event(log, logging.INFO, "range", "range", **fields)
-        if estimate is not None:
-            nav = {"t_s": inputs["toa_utc_s"], "x_m": estimate.x_m, "y_m": estimate.y_m, "vx_mps": estimate.vx_mps,
+        if step.estimate is not None:
+            estimate = step.estimate
+            nav = {"t_s": inputs["t_s"], "x_m": estimate.x_m, "y_m": estimate.y_m, "vx_mps": estimate.vx_mps,
                    "vy_mps": estimate.vy_mps, "depth_m": self.depth_m, "sigma_h_m": estimate.sigma_h_m,
-                   "covariance": estimate.covariance, "outcome": outcome, "beacon": inputs["beacon"]}
+                   "covariance": estimate.covariance, "outcome": step.outcome, "beacon": inputs["beacon"]}
             self._record("nav", **nav)
             if self.nav_socket:
                 self.nav_socket.broadcast({"type": "nav", **nav})
@@ -464,44 +438,36 @@ class OnboardDaemon:
 
     # -- the loop
 
-    def _on_socket_message(self, message: dict) -> None:
+    def _on_socket_message(self, message: dict, read_gap_s: float = 0.0) -> None:
+        """One JSON object from a navigation-socket client: a depth, a velocity and/or a position fix. `read_gap_s`
+        is how long the loop did not read the socket before this (a starved or stopped daemon): lines queued
+        meanwhile are that much older, and are not refused for it."""
         self.counters["socket_messages"] += 1
-        if self.config.navigation.depth_source == "socket" and "depth_m" in message:
-            depth = message["depth_m"]
-            depth_m = _finite_float(depth)
-            if depth_m is not None and 0 <= depth_m <= self.config.environment.bottom_depth_m:
-                self.depth_m = depth_m
-            else:
-                self.counters["socket_bad_depths"] += 1
-                log_event(log, logging.WARNING, "bad_depth", "bad depth from the navigation socket", value=repr(depth),
-                          bottom_depth_m=self.config.environment.bottom_depth_m)
-        if self.config.navigation.velocity_source == "socket" and ("vx_mps" in message or "vy_mps" in message):
-            self._on_velocity(message)
-
-    def _on_velocity(self, message: dict) -> None:
-        """A dead-reckoning velocity line: checked, recorded (so a log replay navigates on it too), then fused."""
         cfg = self.config.navigation
+        if cfg.depth_source == "socket" and "depth_m" in message:
+            self._socket_outcome(self.pipeline.depth(message), "socket_bad_depths")
         now = self.mission_time()
-        raw = {"t_s": message.get("t_s", now), "vx_mps": message.get("vx_mps"), "vy_mps": message.get("vy_mps"),
-               "sigma_mps": message.get("sigma_mps", cfg.velocity_sigma_mps)}
-        values = {name: _finite_float(value) for name, value in raw.items()}
-        if now is None:
-            problem = "mission time is not known yet (no modem clock)"
-        else:
-            problem = next((f"{name} must be a finite number, got {raw[name]!r}"[:200] for name, value in values.items()
-                            if value is None), None)
-        if problem is None and not values["sigma_mps"] > 0:
-            problem = f"sigma_mps must be > 0, got {values['sigma_mps']!r}"
-        if problem is None and abs(values["t_s"] - now) > cfg.velocity_max_skew_s:
-            problem = f"t_s {values['t_s']:.3f} is {values['t_s'] - now:+.1f} s from mission time (max {cfg.velocity_max_skew_s:g} s)"
-        if problem is None:
-            self._record("velocity", **values)
-            if self.nav.update_velocity(values["t_s"], values["vx_mps"], values["vy_mps"], values["sigma_mps"]):
+        if cfg.velocity_source == "socket" and ("vx_mps" in message or "vy_mps" in message):
+            values = self.pipeline.velocity(message, now, read_gap_s)
+            if self._socket_outcome(values, "velocities_refused"):
+                self._record("velocity", **values)
                 self.counters["velocities_in"] += 1
-                return
-            problem = "out of time order (older than the previous velocity or than the filter)"
-        self.counters["velocities_refused"] += 1
-        log_event(log, logging.WARNING, "bad_velocity", "velocity line refused", reason=problem)
+        if {"x_m", "y_m", "lat", "lon"} & set(message):
+            outcome = self.pipeline.fix(message, now, read_gap_s)
+            if self._socket_outcome(outcome, "fixes_refused"):
+                values, update = outcome
+                self._record("fix", **values, outcome=update.outcome, nis=update.nis)
+                self.counters["fixes_in"] += 1
+                log_event(log, logging.INFO if update.outcome == "fused" else logging.WARNING, "fix",
+                          f"position fix {update.outcome}", **values, nis=update.nis)
+
+    def _socket_outcome(self, outcome, refused_counter: str) -> bool:
+        """True if a socket line was used; a refusal is counted and logged with its reason."""
+        if not isinstance(outcome, SocketLineRefused):
+            return True
+        self.counters[refused_counter] += 1
+        log_event(log, logging.WARNING, f"bad_{outcome.kind}", f"{outcome.kind} line refused", reason=outcome.problem)
+        return False
 
     def _on_socket_bad_line(self, reason: str, line: bytes) -> None:
         """A line a socket client sent that is no JSON object: skipped (the server counts it), logged with its start."""
@@ -518,6 +484,8 @@ class OnboardDaemon:
         if not readers:
             return
         readable, writable, _ = select.select(readers, writers, [], 0)
+        now_mono = self.clock()
+        read_gap_s, self._last_socket_read_mono = max(0.0, now_mono - self._last_socket_read_mono), now_mono
         for sock in readable:
             # As for modem events: nothing a socket client sends may stop the loop (logged, counted, survived).
             try:
@@ -525,7 +493,7 @@ class OnboardDaemon:
                     self.status_socket.on_readable()
                 else:
                     for message in self.nav_socket.on_readable(sock):
-                        self._on_socket_message(message)
+                        self._on_socket_message(message, read_gap_s)
             except Exception as exc:
                 self.counters["handler_errors"] += 1
                 log.exception("socket handler failed", extra={"event": "handler_error", "kind": "socket",
@@ -596,18 +564,6 @@ class OnboardDaemon:
                     closer()
                 except Exception:
                     log.exception("close failed", extra={"event": "close_error"})
-
-
-def _finite_float(value) -> float | None:
-    """A JSON number as a finite float, else None. JSON true/false arrive as bool, a subclass of int (`true` is no
-    depth of 1 m), and a JSON integer may have hundreds of digits: float() of it overflows rather than giving inf."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return None
-    try:
-        number = float(value)
-    except OverflowError:
-        return None
-    return number if math.isfinite(number) else None
 
 
 def _clip(value: float, bound: float) -> float:

@@ -100,6 +100,8 @@ class NavigationConfig:
     velocity_source: str = "socket"
     velocity_sigma_mps: float = 0.05  # 1-sigma per axis of a velocity line that carries no sigma_mps
     velocity_max_skew_s: float = 5.0  # a velocity line's t_s may differ from mission time by this much
+    fix_max_age_s: float = 60.0  # a position fix may be this old when it is read (a USBL fix relayed acoustically)
+    origin_deg: tuple | None = None  # (lat, lon) of the camp frame's origin, for {"lat", "lon"} fixes
 
 
 @dataclass(frozen=True)
@@ -368,10 +370,15 @@ def _beacons(path: Path, raw) -> tuple:
 
 def _navigation(r: _Reader) -> NavigationConfig:
     r.unknown({"depth_source", "depth_m", "status_interval_s", "initial_position", "initial_sigma_m", "process_noise_mps2", "gate_chi2",
-               "velocity_source", "velocity_sigma_mps", "velocity_max_skew_s"})
+               "velocity_source", "velocity_sigma_mps", "velocity_max_skew_s", "fix_max_age_s", "origin"})
     initial = r.get("initial_position", list, None)
     if initial is not None:
         initial = _numbers(r, "initial_position", initial, 2, MAX_OFFSET_M, "[x_m, y_m]")
+    origin = r.get("origin", list, None)
+    if origin is not None:
+        origin = _numbers(r, "origin", origin, 2, 180.0, "[lat, lon] in degrees")
+        if abs(origin[0]) > 89.0:
+            r.fail("origin", f"latitude {origin[0]:g} is too near a pole for a local tangent plane")
     return NavigationConfig(
         depth_source=r.get("depth_source", str, "fixed", lambda v: v in DEPTH_SOURCES, f"must be one of {DEPTH_SOURCES}"),
         depth_m=r.get("depth_m", float, 50.0, *_within(0.0, MAX_DEPTH_M, low_open=False)),
@@ -384,6 +391,8 @@ def _navigation(r: _Reader) -> NavigationConfig:
                               f"must be one of {VELOCITY_SOURCES}"),
         velocity_sigma_mps=r.get("velocity_sigma_mps", float, 0.05, *_within(0.0, 10.0)),
         velocity_max_skew_s=r.get("velocity_max_skew_s", float, 5.0, *_within(0.0, 3600.0)),
+        fix_max_age_s=r.get("fix_max_age_s", float, 60.0, *_within(0.0, 3600.0)),
+        origin_deg=origin,
     )
 
 

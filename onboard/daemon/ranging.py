@@ -81,6 +81,7 @@ class RangeRequest:
     ocean: VirtualOcean
     seed_range_m: float | None = None
     toa_time_s: float = math.nan
+    seed_sigma_m: float = 0.0  # 1-sigma of seed_range_m along the line of sight (0: taken as exact, the thesis' NBC)
 
     def __post_init__(self) -> None:
         if not isinstance(self.ocean, VirtualOcean):
@@ -100,6 +101,8 @@ class RangeRequest:
             raise RangeRequestError(f"seed_range_m must be positive or None, got {self.seed_range_m!r} m")
         if isinstance(self.toa_time_s, bool) or not isinstance(self.toa_time_s, numbers.Real):
             raise RangeRequestError(f"toa_time_s must be a number of seconds, got {self.toa_time_s!r}")
+        if not _number(self.seed_sigma_m, "seed_sigma_m") >= 0.0:
+            raise RangeRequestError(f"seed_sigma_m must be >= 0, got {self.seed_sigma_m!r} m")
 
 
 def _number(value, what: str) -> float:
@@ -130,6 +133,8 @@ class RangeRecord:
     source_depth_m: float
     receiver_depth_m: float
     error: str | None = None  # with reason "error": what the estimate raised
+    ambiguity_m: float = 0.0  # spread of the bounce-class hypotheses about range_m (gvel's NBC with seed_sigma_m)
+    class_probability: float = 1.0  # posterior of the chosen bounce class
 
 
 @dataclass
@@ -329,7 +334,8 @@ class Ranger:
         return RangeRecord(sequence, request.beacon_id, request.toa_time_s, request.owtt_s, estimate.range_m,
                            estimate.group_velocity_mps, estimate.group_velocity_std_mps, self.criterion,
                            estimate.bounces, None, None, latency - pending.submitted_s, request.ocean.profile_hash,
-                           outcome.seed_range_m, request.source_depth_m, request.receiver_depth_m)
+                           outcome.seed_range_m, request.source_depth_m, request.receiver_depth_m, None,
+                           estimate.ambiguity_m, estimate.class_probability)
 
     def _fallback(self, sequence: int, pending: _Pending, reason: str, settled_s: float, seed_range_m: float,
                   error: str | None = None) -> RangeRecord:
@@ -395,7 +401,7 @@ class Ranger:
                 if seed is None:
                     seed = self._fallback_speed(request)[0] * request.owtt_s
                 estimates = request.ocean.group_velocity(request.source_depth_m, request.receiver_depth_m, seed,
-                                                         request.owtt_s, self.config)
+                                                         request.owtt_s, self.config, request.seed_sigma_m)
                 outcome = _Outcome(sequence, request.beacon_id, estimates[self.criterion], None, seed, self._clock())
             except Exception as exc:  # noqa: BLE001 - a bug must not cost the record: it settles as a flagged fallback
                 outcome = _Outcome(sequence, request.beacon_id, None, exc, seed, self._clock())

@@ -65,6 +65,8 @@ KINDS: dict[str, RecordKind] = {k.name: k for k in (
                ("t_s", "x_m", "y_m", "vx_mps", "vy_mps", "sigma_h_m", "outcome")),
     RecordKind("velocity", "a dead-reckoning velocity from the navigation socket (m/s east, north; 1-sigma per axis)",
                ("t_s", "vx_mps", "vy_mps", "sigma_mps")),
+    RecordKind("fix", "a position fix from the navigation socket (camp frame, m; 1-sigma per axis) and what the filter"
+               " did with it (fused, reset, initialised)", ("t_s", "x_m", "y_m", "sigma_m", "outcome")),
     RecordKind("environment", "an environment command's decision and the state after it", ("result", "state")),
     RecordKind("event", "anything else worth keeping: start, stop, reconnect, an error", ("what",)),
 )}
