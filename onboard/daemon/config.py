@@ -6,12 +6,19 @@ Every problem raises `ConfigError` naming the file and the key: every number mus
 range (TOML allows nan and inf; a NaN epoch or an infinite depth would only fail later, at the first send or range).
 
 Positions are metres east (x) and north (y) in the camp's local frame; depths are metres, positive down; times in
-seconds. Beacon slot times: beacon b transmits at every instant t (POSIX seconds, UTC) with
-(t - epoch_s - slot_b * slot_s) mod cycle_s == 0, on a PPS edge.
+seconds. Beacon transmit times (`[[beacon]]`, exactly one of three keys; `traveltime.py` uses them):
+- `slot = N`: every instant t (POSIX seconds, UTC) with (t - epoch_s - N * slot_s) mod cycle_s == 0, on a PPS edge;
+- `slot = "pps"`: any PPS edge (whole UTC second), the BeaconPing's own transmit time choosing which;
+- `phases_s = [1.0, 16.0]`: every epoch_s + phase + k * cycle_s, for each phase (seconds into the cycle);
+- `slots = [{from = 2020-03-10T16:00:00Z, phases_s = [1.0]}, {from = ..., slot = "pps"}, ...]`: one of the above per
+  time range, each from its `from` (a TOML date-time with its offset, or the same as a string; optional on the first
+  entry: from the beginning of time) until the next entry's. A beacon whose phase changed between experiments (ICEX20's
+  West went from 1 s to 16 s) is one beacon with two entries.
 """
 
 from __future__ import annotations
 
+import datetime as dt
 import math
 import tomllib
 from dataclasses import dataclass, field, replace
@@ -20,7 +27,7 @@ from pathlib import Path
 from ..acoustics.errors import AcousticsError
 
 __all__ = ["ConfigError", "DaemonConfig", "ModemConfig", "EnvironmentConfig", "RangingConfig", "ScheduleConfig",
-           "BeaconSpec", "NavigationConfig", "PathsConfig", "SecurityConfig", "load_config"]
+           "BeaconSpec", "BeaconTiming", "TimingRule", "PPS", "NavigationConfig", "PathsConfig", "SecurityConfig", "load_config"]
 
 CRITERIA = ("nbc", "mbc")
 DEPTH_SOURCES = ("fixed", "socket")
@@ -29,6 +36,7 @@ AUTHENTICATION = ("hmac", "off")
 BAD_STATE = ("refuse", "previous", "config")  # onboard.daemon.state.BAD_STATE_POLICIES
 MAX_DEPTH_M = 11000.0  # the deepest ocean
 MAX_OFFSET_M = 1.0e6  # positions: within 1000 km of the camp (the frame is a local tangent plane)
+PPS = "pps"  # `slot = "pps"`: any PPS edge, the BeaconPing's own time choosing which
 
 
 class ConfigError(AcousticsError):
@@ -75,6 +83,50 @@ class ScheduleConfig:
     slot_s: float = 6.0
     epoch_s: float = 0.0
     own_slot: int | None = None  # the vehicle's TDMA slot for its Acks and status; None: transmit at once
+    # A BeaconPing's own transmit time must lie within this of the PPS edge chosen for it: the beacon's host stamps the
+    # edge it scheduled (1 ms resolution on the wire) from a GPS-disciplined clock; more than this apart, the ping and
+    # the schedule disagree on when it left, and the OWTT cannot be trusted.
+    ping_tolerance_s: float = 0.1
+    # Where the vehicle can be: (x_min, y_min, x_max, y_max), m east/north in the camp frame; None: anywhere. A beacon
+    # outside it cannot be heard sooner than its distance to the nearest point of the area over max_sound_speed_mps.
+    vehicle_area_m: tuple | None = None
+    max_sound_speed_mps: float = 1600.0  # above any sea water's (about 1560 m/s at full ocean depth)
+
+
+@dataclass(frozen=True)
+class TimingRule:
+    """From `from_s` (POSIX s, UTC; -inf: always) until the next rule, the beacon transmits at epoch_s + phase +
+    k * cycle_s for each phase in `phases_s`, or, with `phases_s` None, on any PPS edge (whole UTC second)."""
+
+    from_s: float
+    phases_s: tuple | None
+
+
+@dataclass(frozen=True)
+class BeaconTiming:
+    """When a beacon transmits (its rules, in time order) and the shortest OWTT the geometry allows from it."""
+
+    rules: tuple  # TimingRule, from_s strictly increasing
+    min_owtt_s: float = 0.0
+
+    @classmethod
+    def single_slot(cls, slot: int, schedule: ScheduleConfig, min_owtt_s: float = 0.0) -> "BeaconTiming":
+        """`slot = N`: one instant per cycle, N slots into it."""
+        return cls((TimingRule(-math.inf, (slot * schedule.slot_s,)),), min_owtt_s)
+
+    @classmethod
+    def any_pps_edge(cls, min_owtt_s: float = 0.0) -> "BeaconTiming":
+        """`slot = "pps"` (and a beacon not in the table): the ping's own time chooses the edge."""
+        return cls((TimingRule(-math.inf, None),), min_owtt_s)
+
+    def describe(self) -> str:
+        """For logs and refusal details: '1 s, 16 s of the cycle from 2020-...' or 'any PPS edge'."""
+        parts = []
+        for rule in self.rules:
+            what = "any PPS edge" if rule.phases_s is None else ", ".join(f"{p:g} s" for p in rule.phases_s) + " into the cycle"
+            since = "" if rule.from_s == -math.inf else f" from {_utc_text(rule.from_s)}"
+            parts.append(what + since)
+        return "; ".join(parts)
 
 
 @dataclass(frozen=True)
@@ -84,7 +136,12 @@ class BeaconSpec:
     x_m: float
     y_m: float
     depth_m: float  # transmit element depth
-    slot: int
+    timing: BeaconTiming
+
+    @property
+    def slot(self) -> BeaconTiming:
+        """The beacon's transmit timing, under the name the daemon has always passed to `owtt_from_toa`."""
+        return self.timing
 
 
 @dataclass(frozen=True)
@@ -249,13 +306,14 @@ def load_config(path: str | Path) -> DaemonConfig:
     raw = _read_toml(path)
     top = _Reader(path, raw, "")
     top.unknown({"modem", "environment", "ranging", "schedule", "beacon", "navigation", "paths", "security"})
+    schedule = _schedule(top.sub("schedule"))  # the beacons' slots and phases are counted in its cycle
     config = DaemonConfig(
         path=path,
         modem=_modem(top.sub("modem", required=True)),
         environment=_environment(top.sub("environment", required=True)),
         ranging=_ranging(top.sub("ranging")),
-        schedule=_schedule(top.sub("schedule")),
-        beacons=_beacons(path, raw.get("beacon", [])),
+        schedule=schedule,
+        beacons=_beacons(path, raw.get("beacon", []), schedule),
         navigation=_navigation(top.sub("navigation")),
         paths=_paths(top.sub("paths", required=True)),
         security=_security(top.sub("security")),
@@ -330,12 +388,20 @@ def _ranging(r: _Reader) -> RangingConfig:
 
 
 def _schedule(r: _Reader) -> ScheduleConfig:
-    r.unknown({"cycle_s", "slot_s", "epoch_s", "own_slot"})
+    r.unknown({"cycle_s", "slot_s", "epoch_s", "own_slot", "ping_tolerance_s", "vehicle_area_m", "max_sound_speed_mps"})
+    area = r.get("vehicle_area_m", list, None)
+    if area is not None:
+        area = _numbers(r, "vehicle_area_m", area, 4, MAX_OFFSET_M, "[x_min_m, y_min_m, x_max_m, y_max_m]")
+        if not (area[0] < area[2] and area[1] < area[3]):
+            r.fail("vehicle_area_m", f"must have x_min < x_max and y_min < y_max, got {list(area)!r}")
     s = ScheduleConfig(
         cycle_s=r.get("cycle_s", float, 30.0, *_within(0.0, 3600.0)),
         slot_s=r.get("slot_s", float, 6.0, _positive, "must be > 0 s"),
         epoch_s=r.get("epoch_s", float, 0.0, *_within(-1e10, 1e10, low_open=False)),
         own_slot=r.get("own_slot", int, None, lambda v: v >= 0, "must be >= 0"),
+        ping_tolerance_s=r.get("ping_tolerance_s", float, 0.1, *_within(0.0, 0.5)),  # 0.5: beyond, edges are ambiguous
+        vehicle_area_m=area,
+        max_sound_speed_mps=r.get("max_sound_speed_mps", float, 1600.0, *_within(1400.0, 2000.0)),
     )
     if s.slot_s > s.cycle_s:
         r.fail("slot_s", f"must not exceed cycle_s ({s.cycle_s} s)")
@@ -344,26 +410,105 @@ def _schedule(r: _Reader) -> ScheduleConfig:
     return s
 
 
-def _beacons(path: Path, raw) -> tuple:
+def _beacons(path: Path, raw, schedule: ScheduleConfig) -> tuple:
     if not isinstance(raw, list) or not raw:
         raise ConfigError(path, "beacon", "at least one [[beacon]] table is required")
     beacons, seen = [], set()
     for i, table in enumerate(raw):
+        if not isinstance(table, dict):
+            raise ConfigError(path, f"beacon[{i}]", "must be a table")
         r = _Reader(path, table, f"beacon[{i}]")
-        r.unknown({"id", "name", "position", "depth_m", "slot"})
+        r.unknown({"id", "name", "position", "depth_m", "slot", "phases_s", "slots"})
         position = _numbers(r, "position", r.get("position", list), 2, MAX_OFFSET_M, "[x_m, y_m]")
         b = BeaconSpec(
             beacon_id=r.get("id", int, ..., lambda v: 0 <= v <= 127, "must be 0..127"),
             name=r.get("name", str, f"beacon{i}"),
             x_m=position[0], y_m=position[1],
             depth_m=r.get("depth_m", float, ..., *_within(0.0, MAX_DEPTH_M, low_open=False)),
-            slot=r.get("slot", int, ..., lambda v: v >= 0, "must be >= 0"),
+            timing=BeaconTiming(_timing_rules(r, schedule), _min_owtt_s(position, schedule)),
         )
         if b.beacon_id in seen:
             r.fail("id", f"beacon id {b.beacon_id} appears twice")
         seen.add(b.beacon_id)
         beacons.append(b)
     return tuple(beacons)
+
+
+def _min_owtt_s(position: tuple, schedule: ScheduleConfig) -> float:
+    """The shortest travel time from a beacon at `position` to anywhere in the vehicle's area: the horizontal distance
+    to the area's nearest point (0 inside it) at the fastest sound speed (a lower bound: the slant range is longer)."""
+    if schedule.vehicle_area_m is None:
+        return 0.0
+    x_min, y_min, x_max, y_max = schedule.vehicle_area_m
+    dx = max(x_min - position[0], 0.0, position[0] - x_max)
+    dy = max(y_min - position[1], 0.0, position[1] - y_max)
+    return math.hypot(dx, dy) / schedule.max_sound_speed_mps
+
+
+_TIMING_KEYS = ("slot", "phases_s", "slots")
+
+
+def _timing_rules(r: _Reader, schedule: ScheduleConfig) -> tuple:
+    """The beacon's `slot`, `phases_s` or `slots` (exactly one of them) as timing rules in time order."""
+    given = [k for k in _TIMING_KEYS if k in r.table]
+    if len(given) != 1:
+        r.fail(given[1] if given else "slot", "give exactly one of slot, phases_s or slots" if given else
+               "is required (or phases_s, or slots per time range)")
+    if given[0] != "slots":
+        return (TimingRule(-math.inf, _phases(r, schedule)),)
+    entries = r.get("slots", list, ..., lambda v: len(v) > 0, "must be a non-empty list of tables")
+    rules = []
+    for j, entry in enumerate(entries):
+        if not isinstance(entry, dict):
+            r.fail(f"slots[{j}]", f"must be a table such as {{from = 2020-03-10T16:00:00Z, slot = 1}}, got {entry!r}")
+        e = _Reader(r.path, entry, r._key(f"slots[{j}]"))
+        e.unknown({"from", "slot", "phases_s"})
+        if ("slot" in entry) == ("phases_s" in entry):
+            e.fail("slot", "give exactly one of slot or phases_s")
+        from_s = _utc_seconds(e, "from", required=j > 0)
+        if rules and from_s <= rules[-1].from_s:
+            e.fail("from", f"must be after the previous entry's ({_utc_text(rules[-1].from_s)})")
+        rules.append(TimingRule(from_s, _phases(e, schedule)))
+    return tuple(rules)
+
+
+def _phases(r: _Reader, schedule: ScheduleConfig) -> tuple | None:
+    """`slot = N` or `slot = "pps"` or `phases_s = [...]` in this table: the phases in the cycle (None: any PPS edge)."""
+    if "slot" in r.table:
+        slot = r.table["slot"]
+        if slot == PPS:
+            return None
+        if isinstance(slot, str):
+            r.fail("slot", f'must be a slot number >= 0 or "{PPS}", got {slot!r}')
+        slot = r.get("slot", int, ..., lambda v: v >= 0, f'must be a slot number >= 0 or "{PPS}"')
+        if slot * schedule.slot_s >= schedule.cycle_s:
+            r.fail("slot", f"slot {slot} starts at {slot * schedule.slot_s:g} s, beyond the {schedule.cycle_s:g} s cycle")
+        return (slot * schedule.slot_s,)
+    phases = _numbers(r, "phases_s", r.get("phases_s", list), None, schedule.cycle_s, "a list of seconds into the cycle")
+    if not phases or len(set(phases)) != len(phases) or not all(0.0 <= p < schedule.cycle_s for p in phases):
+        r.fail("phases_s", f"must be distinct seconds in [0, {schedule.cycle_s:g}) (the cycle), got {list(phases)!r}")
+    return tuple(sorted(phases))
+
+
+def _utc_seconds(r: _Reader, name: str, required: bool) -> float:
+    """A TOML offset date-time (or an ISO 8601 string with its offset, e.g. "2020-03-10T16:00:00Z") as POSIX seconds."""
+    if name not in r.table:
+        if required:
+            r.fail(name, "is required on every entry but the first")
+        return -math.inf
+    value = r.table[name]
+    if isinstance(value, str):
+        try:
+            value = dt.datetime.fromisoformat(value.replace("Z", "+00:00"))
+        except ValueError:
+            r.fail(name, f"must be a UTC date-time such as 2020-03-10T16:00:00Z, got {value!r}")
+    if not isinstance(value, dt.datetime) or value.tzinfo is None:
+        r.fail(name, f"must be a date-time with its UTC offset (e.g. 2020-03-10T16:00:00Z), got {value!r}")
+    return value.timestamp()
+
+
+def _utc_text(t_s: float) -> str:
+    return dt.datetime.fromtimestamp(t_s, dt.timezone.utc).isoformat().replace("+00:00", "Z")
 
 
 def _navigation(r: _Reader) -> NavigationConfig:
