@@ -252,7 +252,8 @@ def _cmd_hwsim(args) -> int:
                         replay_csv=Path(args.replay) if args.replay else None, seed=args.seed,
                         run_dir=Path(args.run_dir) if args.run_dir else None, truth_path=Path(args.truth) if args.truth else None,
                         perfect_channel=args.perfect_channel, track_interval_s=args.track_interval, banner_on_open=args.banner_on_open,
-                        dead_reckoning_sockets=dead_reckoning)
+                        dead_reckoning_sockets=dead_reckoning, start_gate=tuple(args.wait_for or ()),
+                        host_floor_wall_s=args.host_floor, replay_lead_s=args.replay_lead)
     except (ScenarioError, OSError) as exc:
         print(f"vo hwsim: error: {exc}", file=sys.stderr)
         return 2
@@ -268,6 +269,8 @@ def _cmd_hwsim(args) -> int:
     for name, entry in sim.port_map().items():
         host = "  (internal host)" if entry["internal_host"] else ""
         print(f"  {name:<12} modem {entry['modem_id']:>3}  {entry['role']:<11} {entry['link']} -> {entry['device']}{host}")
+    if sim.start_gate:
+        print(f"  the clock starts once a client has opened the port of: {', '.join(sim.start_gate)}")
     sys.stdout.flush()
     sim.start(args.duration)
     try:
@@ -622,6 +625,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a channel that never fails: every packet with an eigenray is detected and decodes")
     p.add_argument("--banner-on-open", action="store_true", help="replay the $CAREV boot banner when a client opens a port")
     p.add_argument("--replay", help="deliver the receptions of modem_events.csv instead of computing the channel")
+    p.add_argument("--replay-lead", type=_NON_NEGATIVE, default=5.0,
+                   help="replay: start the clock this many simulated seconds before the first reception (default 5)")
+    p.add_argument("--wait-for", type=_node_names, metavar="NODES",
+                   help="start gate: start the clock only once a client has opened the port of each of these nodes"
+                        " (comma-separated), so that a late client misses nothing")
+    p.add_argument("--host-floor", type=_NON_NEGATIVE, default=0.5, metavar="WALL_S",
+                   help="a host answer's deadline (DTO) is at least this many wall seconds (x speed in simulated"
+                        " seconds), so that a host a few ms late at a high speed factor still makes it (default 0.5)")
     p.add_argument("--data", help="ICEX20 data folder (default: $VO_DATA_DIR or ../shared/data/icex20)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random stream (channel, faults)")
     p.add_argument("--drop-bytes", type=_PROBABILITY, help="fault: probability of dropping each byte to the host")

@@ -3,6 +3,18 @@
 One thread runs everything: a selector on the pty masters and a heap of timed events in simulation time. The
 modems are sans-I/O (`modem.py`); this module gives each its environment (time, timers, channel, port), runs the
 beacon autopilots of the scenario's schedule, replays recorded receptions, and injects faults.
+
+Host deadlines at high speed factors: a real host answers its modem within wall-clock milliseconds, and so does a host
+on a pty here, but at x200 the modem's 2 s `DTO` is only 10 ms of wall time, and a host that is a few milliseconds
+late (a busy daemon on a shared core) would miss it although it is as quick as a field one. A deadline for a host
+answer is therefore the simulated deadline or `host_floor_wall_s` of wall time (x speed), whichever is longer: at x1
+the firmware's timing is unchanged (0.5 s < DTO), at x200 the host has 0.5 wall seconds (100 simulated s).
+
+Start gate (`start_gate`, `vo hwsim --wait-for NODES`): the clock starts only after a client has opened the port of
+every named node (a pyserial open flushes the pty, which the master sees), so a client that starts late, such as a
+daemon still loading its ray tables, misses nothing of a replay. The port map is written at once with
+`wall_start_s` null and `waiting_for` the nodes, and again when the clock starts; what a client writes while the
+gate is closed reaches its modem at the clock's start.
 """
 
 from __future__ import annotations
@@ -37,6 +49,7 @@ from .autopilot import BeaconAutopilot
 from .channel import AcousticChannel, Multipath, band_noise_db
 from .clock import SimClock
 from .deadreckoning import DeadReckoningSensor, DeadReckoningSpec, SocketLineSender
+from .errors import ScenarioError
 from .fading import LinkFading, Noise, stream
 from .modem import BROADCAST, MicroModem, Packet
 from .ptys import PtyPort
@@ -79,6 +92,10 @@ def _cast_profile(cast):
     return SoundSpeedProfile(depths.astype(float), speeds, f"ctd cast {cast.cast}")
 
 
+HOST_FLOOR_WALL_S = 0.5  # a host answer's deadline is never shorter than this much wall time
+REPLAY_LEAD_S = 5.0  # a replay's clock starts this long before the first recorded reception
+
+
 @dataclass
 class Node:
     spec: NodeSpec
@@ -109,8 +126,9 @@ class NodeEnvironment:
     def host_deadline(self, delay_s: float) -> float:
         """When a host answer to a line written now is due. A simulator that is behind its clock (busy tracing at a
         high speed) runs an event after its instant, so the host sees the line late: the host's time counts from the
-        later of the event's instant and the clock, as it would on a real modem."""
-        return max(self.sim.now(), self.sim.clock.now()) + delay_s
+        later of the event's instant and the clock, as it would on a real modem. The host is given at least
+        `host_floor_wall_s` of wall time (see the module's docstring)."""
+        return max(self.sim.now(), self.sim.clock.now()) + max(delay_s, self.sim.host_floor_wall_s * self.sim.speed)
 
     def transmit(self, packet: Packet) -> None:
         self.sim.transmit(self.name, packet)
@@ -139,8 +157,17 @@ class Simulator:
     def __init__(self, scenario: Scenario, speed: float = 1.0, data_dir: Path | None = None, replay_csv: Path | None = None,
                  seed: int = 0, run_dir: Path | None = None, start_epoch_s: float | None = None, truth_path: Path | None = None,
                  perfect_channel: bool = False, track_interval_s: float = 1.0, banner_on_open: bool = False,
-                 dead_reckoning_sockets: dict[str, Path] | None = None):
+                 dead_reckoning_sockets: dict[str, Path] | None = None, start_gate: tuple = (),
+                 host_floor_wall_s: float = HOST_FLOOR_WALL_S, replay_lead_s: float = REPLAY_LEAD_S):
         self.scenario = scenario
+        self.host_floor_wall_s = host_floor_wall_s
+        unknown = sorted(set(start_gate) - {n.name for n in scenario.nodes})
+        if unknown:
+            raise ScenarioError(str(scenario.path), "start gate", f"no node {', '.join(unknown)} in the scenario"
+                                                                  f" (nodes: {', '.join(n.name for n in scenario.nodes)})")
+        self.start_gate = tuple(start_gate)
+        self.gate_waiting: tuple = self.start_gate  # nodes whose port no client has opened yet
+        self._gate_input: dict[str, bytes] = {}  # what clients wrote while the gate was closed
         self.seed = seed
         self.speed = speed
         self.perfect_channel = perfect_channel
@@ -153,7 +180,7 @@ class Simulator:
         self.codec = Codec(load_project_messages())
         self.replay_events = read_modem_events(replay_csv) if replay_csv else None
         if self.replay_events is not None and start_epoch_s is None:
-            start_epoch_s = min(_epoch(e.utc_time) for e in self.replay_events) - 5.0
+            start_epoch_s = min(_epoch(e.utc_time) for e in self.replay_events) - replay_lead_s
         self.clock = SimClock(start_epoch_s if start_epoch_s is not None else scenario.start_epoch_s, speed)
         medium = truth_medium(scenario, self.data_dir)
         # In replay the recorded receptions are the acoustics; the model only supplies their SNR (coarser range bins:
@@ -388,7 +415,7 @@ class Simulator:
                 "scenario_path": str(Path(self.scenario.path).resolve()), "start_utc": start, "start_s": self.clock.start,
                 "speed": self.speed, "wall_start_s": self.wall_start_s, "mode": "replay" if self.replay_events is not None else "channel",
                 "perfect_channel": self.perfect_channel, "truth": str(self.truth_path.resolve()), "run_dir": str(self.run_dir.resolve()),
-                "nodes": self.port_map()}
+                "waiting_for": list(self.gate_waiting), "host_floor_wall_s": self.host_floor_wall_s, "nodes": self.port_map()}
 
     def write_port_map(self, path: Path | None = None) -> Path:
         path = Path(path) if path else self.run_dir / "ports.json"
@@ -537,13 +564,54 @@ class Simulator:
             finally:
                 self._frozen = False
 
+    def _wait_at_gate(self) -> bool:
+        """Until a client has opened the port of every node of the start gate (False: stopped while waiting). What a
+        client writes meanwhile is kept for its modem, which boots when the clock starts."""
+        if self.map_path is not None:
+            self.write_port_map(self.map_path)  # the devices now; wall_start_s once the gate opens
+        waiting = set(self.start_gate)
+        while waiting and not self._stop.is_set():
+            for key, _ in self.selector.select(0.05):
+                if key.data is None:
+                    self._drain_wake()
+                    continue
+                port = self.nodes[key.data].port
+                data = port.read()
+                if data:
+                    self._gate_input[key.data] = self._gate_input.get(key.data, b"") + data
+                if port.take_opened() and key.data in waiting:
+                    waiting.discard(key.data)
+                    self.gate_waiting = tuple(n for n in self.start_gate if n in waiting)
+                    if self.map_path is not None:
+                        self.write_port_map(self.map_path)
+        return not self._stop.is_set()
+
+    def _drain_wake(self) -> None:
+        try:
+            os.read(self._wake_r, 64)
+        except BlockingIOError:
+            pass
+
+    def _deliver_gate_input(self) -> None:
+        """Host bytes written while the gate was closed, to the modems that have just booted."""
+        for name, data in self._gate_input.items():
+            self._frozen, self._now = True, self.clock.now()
+            try:
+                self.nodes[name].modem.host_bytes(data)
+            finally:
+                self._frozen = False
+        self._gate_input.clear()
+
     def run(self, duration_s: float | None = None) -> None:
-        """Run until `stop()` (or until `duration_s` of simulation time)."""
+        """Run until `stop()` (or until `duration_s` of simulation time), once the start gate (if any) is open."""
+        if self.start_gate and not self._wait_at_gate():
+            return
         self.clock.restart()
         self.wall_start_s = time.time()
         if self.map_path is not None:
             self.write_port_map(self.map_path)  # now with the wall time at which the simulation started
         self._boot()
+        self._deliver_gate_input()
         end = self.clock.start + duration_s if duration_s is not None else None
         while not self._stop.is_set():
             if end is not None and self.clock.now() >= end:
@@ -554,10 +622,7 @@ class Simulator:
                 wait = min(wait, max(0.0, self.clock.wall_delay(self.heap[0][0])))
             for key, _ in self.selector.select(wait):
                 if key.data is None:
-                    try:
-                        os.read(self._wake_r, 64)
-                    except BlockingIOError:
-                        pass
+                    self._drain_wake()
                     continue
                 node = self.nodes[key.data]
                 data = node.port.read()
