@@ -385,6 +385,12 @@ def _cmd_demo(args) -> int:
     return vodemo.main(args)
 
 
+def _cmd_fieldtest(args) -> int:
+    import vofieldtest
+
+    return vofieldtest.main(args)
+
+
 def _tx_window(text: str | None):
     """`CYCLE_S,SLOT_S,SLOT[,EPOCH_S]` as the TDMA window of our own transmissions."""
     if not text:
@@ -681,6 +687,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-dead-reckoning", action="store_true",
                    help="navigate on the acoustic ranges alone (no DVL/INS velocity from hwsim)")
     p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("fieldtest", help="the daemon on the ICEX20 field record: one daemon per buoy on hwsim's replay,"
+                                         " scored against GPS beside the offline replay and the thesis")
+    p.add_argument("--node", default="all", choices=("north", "south", "east", "west", "all"),
+                   help="the buoy(s) whose daemon ranges on what it receives (default: all four)")
+    p.add_argument("--profile", default="weighted", choices=("weighted", "baseline"),
+                   help="the daemons' profile: the field weights or the EOF set's mean")
+    p.add_argument("--fixes", default="none", choices=("gps", "none"),
+                   help="gps: the buoy's GPS position as a fix line on its navigation socket at every event")
+    p.add_argument("--velocity", default="none", choices=("none", "zero"),
+                   help="zero: a zero velocity once a simulated second (moored buoys, drifting with the ice)")
+    p.add_argument("--speed", type=_POSITIVE, default=200.0, help="simulated seconds per wall second (default 200)")
+    p.add_argument("--events", type=_number(int, lambda v: v > 0, "a positive integer"),
+                   help="only the first N receptions of the record (a short test)")
+    p.add_argument("--until", metavar="UTC", help="only receptions up to this UTC time, e.g. 2020-03-10T17:00:00Z")
+    p.add_argument("--no-offline", action="store_true", help="skip the offline `vo replay` of the same events")
+    p.add_argument("--data", help="ICEX20 data folder (default: $VO_DATA_DIR or the packaged copy)")
+    p.add_argument("--out", default="out", help="folder for the run's files (OUT/fieldtest-run)")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=_cmd_fieldtest)
 
     p = sub.add_parser("topside", help="the TDA console: fit a CTD cast, rank EOF weights, send them to the vehicle")
     p.add_argument("--port", help="the topside modem's serial device or pyserial URL (needed for send/status)")
