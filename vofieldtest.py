@@ -83,6 +83,7 @@ class Buoy:
     config: Path | None = None
     process: subprocess.Popen | None = None
     feed: list = field(default_factory=list)  # (mission time, JSON line), in time order
+    lines_sent: int = 0  # of `feed`, written to the daemon's navigation socket before the record ended
 
 
 def _vo(*args) -> list[str]:
@@ -198,13 +199,13 @@ def feed_lines(name: str, rows: list[dict], plan: Plan, start_s: float, end_s: f
     """(mission time, line) for one buoy, in time order: depths, zero velocities, GPS fixes (see the module doc)."""
     lines = []
     for row in rows:
-        tx_s = _epoch(row["utc_time"]) - float(row["owtt_s"])
+        tx_s = float(round(_epoch(row["utc_time"]) - float(row["owtt_s"])))  # the PPS edge it left on
         if row["rx_node"].lower() == name:
             lines.append((tx_s - 0.5, json.dumps({"depth_m": float(row["rx_depth_m"])})))
         if plan.fixes == "gps":
             for role in ("rx", "tx"):
                 if row[f"{role}_node"].lower() == name:
-                    lines.append((tx_s, json.dumps({"t_s": round(tx_s, 3), "x_m": float(row[f"{role}_x_m"]),
+                    lines.append((tx_s, json.dumps({"t_s": tx_s, "x_m": float(row[f"{role}_x_m"]),
                                                     "y_m": float(row[f"{role}_y_m"]), "sigma_m": FIX_SIGMA_M})))
     if plan.velocity == "zero":
         t = math.ceil(start_s)
@@ -355,6 +356,8 @@ def _feed_until_done(procs: dict, buoys: list[Buoy], feeder: SocketFeeder) -> No
             time.sleep(0.01)
     finally:
         feeder.close()
+        for buoy in buoys:
+            buoy.lines_sent = feeder.sent[buoy.name]
 
 
 def export_log(buoy: Buoy, kinds: str) -> list[dict]:
@@ -432,7 +435,7 @@ def score_link(matched: list[dict], offline: dict | None) -> dict:
 
 def score_buoy(buoy: Buoy, rows: list[dict], ids: dict, offline: dict | None) -> tuple[dict, list[dict]]:
     """The buoy's figures per link and over all, and its matched receptions."""
-    records = export_log(buoy, "owtt,range,event")
+    records = export_log(buoy, "owtt,range,event,velocity")
     matched = match_ranges(buoy.name, rows, records, ids)
     refusals: dict = {}
     for r in records:
@@ -444,6 +447,8 @@ def score_buoy(buoy: Buoy, rows: list[dict], ids: dict, offline: dict | None) ->
     total["owtts"] = sum(r["kind"] == "owtt" for r in records)
     total["ranges_logged"] = sum(r["kind"] == "range" for r in records)
     total["refusals"] = refusals
+    total["velocities_used"] = sum(r["kind"] == "velocity" for r in records)
+    total["socket_lines_sent"] = buoy.lines_sent
     return {"links": links, "all": total}, matched
 
 

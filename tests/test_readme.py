@@ -50,6 +50,9 @@ RUN_AS = {
     " onboard/data/icex20/modem_events.csv":
         ".venv/bin/vo hwsim --scenario firmware_configs/scenarios/icex20.toml --speed 1000 --replay"
         " onboard/data/icex20/modem_events.csv --duration 60 --run-dir {tmp}",
+    ".venv/bin/vo fieldtest [--node north|south|east|west|all] [--profile weighted|baseline] [--fixes gps|none]"
+    " [--velocity none|zero] [--speed 200] [--events N] [--until UTC] [--json]":
+        ".venv/bin/vo fieldtest --node north --events 20 --no-offline --out {tmp}",
     ".venv/bin/vo eof build PROFILES... -o SET.nc [--k K] [--smooth sgolay|loess] [--split] [--dask [SCHEDULER]]"
     " [--figures DIR] [--json]":
         ".venv/bin/vo eof build {vo}/ctd_casts.csv -o {tmp}/casts.nc --json --quiet",
