@@ -37,7 +37,8 @@ What is emulated (sentences from codec/nmea/sentences.toml, flows from ../shared
 - host input is checked as it arrives, so noise never takes a command-queue place: `$CAERR,<time>,NMEA,<n>,<text>`
   with n = 10 bad checksum, 11 malformed or too long, 12 unknown command (the firmware's number), 13 bad field
   (also an oversized `$CCTXD`), 15 command buffer full (10, 11, 13 and 15 are hwsim's numbering), plus
-  `$CAERR,<time>,DATA_TIMEOUT,<frame>,...` when the host does not answer a `$CADRQ` within `DTO` s.
+  `$CAERR,<time>,DATA_TIMEOUT,<frame>,...` when the host does not answer a `$CADRQ` within `DTO` s (at
+  high speed factors at least `host_floor_wall_s` of wall time: sim.py's docstring).
 - busy: a command that needs the acoustic channel (`$CCCYC`, `$CCMPC`, `$CCMUC`, `$CCPDT`) while a cycle is open, a
   packet is on the air or transponder replies are awaited is not echoed (an echo means the command was taken) and
   gets `$CAERR,<time>,<CYC|MPC|MUC|PDT>,1,Modem busy`.
