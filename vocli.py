@@ -252,7 +252,8 @@ def _cmd_hwsim(args) -> int:
                         replay_csv=Path(args.replay) if args.replay else None, seed=args.seed,
                         run_dir=Path(args.run_dir) if args.run_dir else None, truth_path=Path(args.truth) if args.truth else None,
                         perfect_channel=args.perfect_channel, track_interval_s=args.track_interval, banner_on_open=args.banner_on_open,
-                        dead_reckoning_sockets=dead_reckoning)
+                        dead_reckoning_sockets=dead_reckoning, start_gate=tuple(args.wait_for or ()),
+                        host_floor_wall_s=args.host_floor, replay_lead_s=args.replay_lead)
     except (ScenarioError, OSError) as exc:
         print(f"vo hwsim: error: {exc}", file=sys.stderr)
         return 2
@@ -268,6 +269,8 @@ def _cmd_hwsim(args) -> int:
     for name, entry in sim.port_map().items():
         host = "  (internal host)" if entry["internal_host"] else ""
         print(f"  {name:<12} modem {entry['modem_id']:>3}  {entry['role']:<11} {entry['link']} -> {entry['device']}{host}")
+    if sim.start_gate:
+        print(f"  the clock starts once a client has opened the port of: {', '.join(sim.start_gate)}")
     sys.stdout.flush()
     sim.start(args.duration)
     try:
@@ -380,6 +383,12 @@ def _cmd_demo(args) -> int:
     import vodemo
 
     return vodemo.main(args)
+
+
+def _cmd_fieldtest(args) -> int:
+    import vofieldtest
+
+    return vofieldtest.main(args)
 
 
 def _tx_window(text: str | None):
@@ -622,6 +631,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a channel that never fails: every packet with an eigenray is detected and decodes")
     p.add_argument("--banner-on-open", action="store_true", help="replay the $CAREV boot banner when a client opens a port")
     p.add_argument("--replay", help="deliver the receptions of modem_events.csv instead of computing the channel")
+    p.add_argument("--replay-lead", type=_NON_NEGATIVE, default=5.0,
+                   help="replay: start the clock this many simulated seconds before the first reception (default 5)")
+    p.add_argument("--wait-for", type=_node_names, metavar="NODES",
+                   help="start gate: start the clock only once a client has opened the port of each of these nodes"
+                        " (comma-separated), so that a late client misses nothing")
+    p.add_argument("--host-floor", type=_NON_NEGATIVE, default=0.5, metavar="WALL_S",
+                   help="a host answer's deadline (DTO) is at least this many wall seconds (x speed in simulated"
+                        " seconds), so that a host a few ms late at a high speed factor still makes it (default 0.5)")
     p.add_argument("--data", help="ICEX20 data folder (default: $VO_DATA_DIR or ../shared/data/icex20)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random stream (channel, faults)")
     p.add_argument("--drop-bytes", type=_PROBABILITY, help="fault: probability of dropping each byte to the host")
@@ -670,6 +687,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-dead-reckoning", action="store_true",
                    help="navigate on the acoustic ranges alone (no DVL/INS velocity from hwsim)")
     p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("fieldtest", help="the daemon on the ICEX20 field record: one daemon per buoy on hwsim's replay,"
+                                         " scored against GPS beside the offline replay and the thesis")
+    p.add_argument("--node", default="all", choices=("north", "south", "east", "west", "all"),
+                   help="the buoy(s) whose daemon ranges on what it receives (default: all four)")
+    p.add_argument("--profile", default="weighted", choices=("weighted", "baseline"),
+                   help="the daemons' profile: the field weights or the EOF set's mean")
+    p.add_argument("--fixes", default="none", choices=("gps", "none"),
+                   help="gps: the buoy's GPS position as a fix line on its navigation socket at every event")
+    p.add_argument("--velocity", default="none", choices=("none", "zero"),
+                   help="zero: a zero velocity once a simulated second (moored buoys, drifting with the ice)")
+    p.add_argument("--speed", type=_POSITIVE, default=200.0, help="simulated seconds per wall second (default 200)")
+    p.add_argument("--events", type=_number(int, lambda v: v > 0, "a positive integer"),
+                   help="only the first N receptions of the record (a short test)")
+    p.add_argument("--until", metavar="UTC", help="only receptions up to this UTC time, e.g. 2020-03-10T17:00:00Z")
+    p.add_argument("--no-offline", action="store_true", help="skip the offline `vo replay` of the same events")
+    p.add_argument("--data", help="ICEX20 data folder (default: $VO_DATA_DIR or the packaged copy)")
+    p.add_argument("--out", default="out", help="folder for the run's files (OUT/fieldtest-run)")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=_cmd_fieldtest)
 
     p = sub.add_parser("topside", help="the TDA console: fit a CTD cast, rank EOF weights, send them to the vehicle")
     p.add_argument("--port", help="the topside modem's serial device or pyserial URL (needed for send/status)")
