@@ -97,7 +97,7 @@ class OnboardDaemon:
         self.ocean = self._ocean_for(self.keeper.state)
         self.pipeline = VehiclePipeline(config)  # the vehicle's logic; everything here around it is I/O
         self._mission_time_known = False
-        self._last_socket_read_mono = clock()
+        self._last_socket_read_utc_s: float | None = None  # mission time of the last socket service
         self.recorder: Recorder | None = None
         self.recorder_problem = ""
         self._next_recorder_try = clock()
@@ -484,8 +484,10 @@ class OnboardDaemon:
         if not readers:
             return
         readable, writable, _ = select.select(readers, writers, [], 0)
-        now_mono = self.clock()
-        read_gap_s, self._last_socket_read_mono = max(0.0, now_mono - self._last_socket_read_mono), now_mono
+        # In mission time: under hwsim's speed factor a wall-clock gap is that many times longer in modem seconds.
+        now = self.mission_time()
+        last, self._last_socket_read_utc_s = self._last_socket_read_utc_s, now
+        read_gap_s = max(0.0, now - last) if now is not None and last is not None else 0.0
         for sock in readable:
             # As for modem events: nothing a socket client sends may stop the loop (logged, counted, survived).
             try:

@@ -120,7 +120,7 @@ class VehiclePipeline:
         x = ping.payload.get("x", table.x_m if table else None)
         y = ping.payload.get("y", table.y_m if table else None)
         depth = ping.payload.get("depth", table.depth_m if table else None)
-        travel = owtt_from_toa(ping.toa_utc_s, table.slot if table else None, self.config.schedule,
+        travel = owtt_from_toa(ping.toa_utc_s, table.timing if table else None, self.config.schedule,
                                ping.payload.get("time"), self.config.ranging.max_owtt_s)
         if isinstance(travel, TravelTimeRefused):
             return Refused(ping.beacon_id, "owtt_refused", travel.reason, travel.detail)
