@@ -14,7 +14,8 @@ recorded receive depth (`{"depth_m": ...}` before each reception: it changed bet
 drift with it at a few cm/s, which the filter's process noise absorbs), and with `--fixes gps` the buoy's GPS position
 as a fix line `{"t_s", "x_m", "y_m", "sigma_m": 3.0}` at the transmit instant of every recorded event the buoy took
 part in (its position recorded at that event: the ice moves it by less than a centimetre in the seconds between).
-A daemon that does not take fix lines yet counts them as socket messages it has no use for.
+Either way each daemon starts from the buoy's first GPS position (`[navigation] initial_position`, 3 m), as a
+vehicle's filter starts from its surface fix before the dive; with `--fixes none` nothing but acoustics follows.
 
 It then scores each daemon's ranges (`vo log export --kind range`) against the record's GPS ranges, per buoy and per
 link, beside the offline replay of the same events (`vo replay --csv`, GPS seeds and the field system's in-situ seeds,
@@ -168,9 +169,19 @@ def _base_nvram(path: Path = FIELD_CONFIG) -> dict:
     return nvram
 
 
-def buoy_config(buoy: Buoy, plan: Plan) -> Path:
+def deployment_fix(name: str, rows: list[dict]) -> tuple[float, float] | None:
+    """The buoy's first GPS position in the record (camp frame, m): where a vehicle's filter starts, from its GPS fix
+    at the surface before the dive (`[navigation] initial_position`), with or without fixes after it."""
+    for row in rows:
+        for role in ("rx", "tx"):
+            if row[f"{role}_node"].lower() == name:
+                return float(row[f"{role}_x_m"]), float(row[f"{role}_y_m"])
+    return None
+
+
+def buoy_config(buoy: Buoy, plan: Plan, start_xy_m: tuple[float, float] | None = None) -> Path:
     """icex20_field.toml for this buoy: its modem id and port, every other node as a beacon, the profile's weights,
-    navigation inputs from the socket this program feeds, its own folders, and no authentication."""
+    navigation inputs from the socket this program feeds, the start position, its own folders, no authentication."""
     beacons = [b for b in field_beacons() if b["name"] != buoy.name]
     nvram = _base_nvram() | {"SRC": buoy.modem_id}
     # A velocity line is stamped with mission time when written; at x speed, its wall-clock trip to the daemon counts
@@ -181,7 +192,9 @@ def buoy_config(buoy: Buoy, plan: Plan) -> Path:
              "[modem]", f"device = {_toml_value(buoy.link)}", f"modem_id = {buoy.modem_id}", f"nvram = {_toml_value(nvram)}", "",
              "[environment]", 'vo_dir = "data"', f"initial_weights = {_toml_value(list(PROFILES[plan.profile]))}", "",
              "[navigation]", 'depth_source = "socket"',
-             f'velocity_source = "{"socket" if plan.velocity == "zero" else "none"}"', f"velocity_max_skew_s = {skew_s!r}", "",
+             f'velocity_source = "{"socket" if plan.velocity == "zero" else "none"}"', f"velocity_max_skew_s = {skew_s!r}",
+             *([f"initial_position = {_toml_value(list(start_xy_m))}", f"initial_sigma_m = {FIX_SIGMA_M!r}"]
+               if start_xy_m is not None else []), "",
              "[security]", 'authentication = "off"   # a replay commands nothing', "",
              "[paths]", f"state_dir = {_toml_value(str(buoy.run / 'state'))}", f"log_dir = {_toml_value(str(buoy.run / 'log'))}",
              f"socket = {_toml_value(str(buoy.run / 'nav.sock'))}", f"status_socket = {_toml_value(str(buoy.run / 'status.sock'))}"]
@@ -324,7 +337,7 @@ def run_programs(plan: Plan, run: Path, events_csv: Path, rows: list[dict], log=
             node = document["nodes"][name]
             buoy = Buoy(name, int(node["modem_id"]), node["link"], run / name)
             buoy.run.mkdir(parents=True, exist_ok=True)
-            buoy.config = buoy_config(buoy, plan)
+            buoy.config = buoy_config(buoy, plan, deployment_fix(name, rows))
             buoy.feed = feed_lines(name, rows, plan, start_s, start_s + duration_s)
             outputs[name] = open(buoy.run / "onboard.log", "w")
             buoy.process = procs[name] = subprocess.Popen(_vo("onboard", "--config", buoy.config), cwd=ROOT,
