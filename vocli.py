@@ -398,17 +398,36 @@ def _tx_window(text: str | None):
         raise SystemExit(f"vo: error: --tx-slot wants CYCLE_S,SLOT_S,SLOT[,EPOCH_S] (e.g. 42,6,5): {exc}") from None
 
 
+def _topside_usage_error(message: str, as_json: bool) -> int:
+    """A usage error of `vo topside`: exit 2, and with --json a JSON object (its stderr carries nothing else)."""
+    import json
+
+    if as_json:
+        print(json.dumps({"error": message, "kind": "UsageError", "exit": 2}), file=sys.stderr, flush=True)
+    else:
+        print(f"vo topside: error: {message}", file=sys.stderr, flush=True)
+    return 2
+
+
 def _cmd_topside(args) -> int:
     from topside.console import Options, main
     from topside.console.state import default_state_dir
 
     data = _data_dir(args)
+    try:
+        tx_window = _tx_window(args.tx_slot)
+    except SystemExit as exc:  # _tx_window's message; here a usage error (2), not SystemExit's status 1
+        return _topside_usage_error(str(exc).removeprefix("vo: error: "), args.json)
+    if args.kde_margin is not None and not (math.isfinite(args.kde_margin) and 0 <= args.kde_margin <= 10):
+        return _topside_usage_error(f"--kde-margin must be 0..10 (as the vehicle's kde_margin), got {args.kde_margin}",
+                                    args.json)
+    margin = {} if args.kde_margin is None else {"kde_margin": args.kde_margin}
     options = Options(data_dir=data, vo_dir=Path(args.vo_dir) if args.vo_dir else data,
                       state_dir=Path(args.state_dir) if args.state_dir else default_state_dir(), out_dir=Path(args.out),
                       port=args.port, key_file=Path(args.key) if args.key else None, vehicle_id=args.vehicle,
                       modem_id=args.modem_id,
                       ack_timeout_s=args.ack_timeout, retries=args.retries, json=args.json, yes=args.yes,
-                      tx_window=_tx_window(args.tx_slot))
+                      tx_window=tx_window, **margin)
     return main(options, script=args.script, history=args.history)
 
 
@@ -671,10 +690,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="navigate on the acoustic ranges alone (no DVL/INS velocity from hwsim)")
     p.set_defaults(func=_cmd_demo)
 
-    p = sub.add_parser("topside", help="the TDA console: fit a CTD cast, rank EOF weights, send them to the vehicle")
-    p.add_argument("--port", help="the topside modem's serial device or pyserial URL (needed for send/status)")
+    p = sub.add_parser("topside", help="the TDA console: fit a CTD cast, rank EOF weights, send them to the vehicle",
+                       description="The Tactical Decision Aid console: cast -> rank -> choose -> send (`help` inside).",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--port", help="the topside modem's serial device or pyserial URL (needed for send/status;"
+                                  " `port DEVICE` attaches one later)")
     p.add_argument("--vo-dir", help="folder of Virtual Ocean .nc files (default: the ICEX20 data folder)")
-    p.add_argument("--data", help="ICEX20 data folder with ctd_casts.csv (default: $VO_DATA_DIR or ../shared/data/icex20)")
+    p.add_argument("--data", help="ICEX20 data folder with ctd_casts.csv (default: $VO_DATA_DIR, else the copy packaged"
+                                  " in onboard/data/icex20)")
+    p.add_argument("--kde-margin", type=float, default=None, metavar="M",
+                   help="the vehicle's [environment] kde_margin: it accepts weights inside each EOF's KDE support"
+                        " widened by M times its width (default: the daemon's default, 0.25); rank marks, choose"
+                        " refuses rows outside")
     p.add_argument("--key", help="authentication key file (>= 16 bytes, raw or hex): outgoing messages are signed")
     p.add_argument("--script", help="run the commands of this file ('-' = stdin) instead of the prompt")
     p.add_argument("--json", action="store_true", help="each command prints JSON (tables: one object per row)")
@@ -690,12 +717,50 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--history", help="history file (default: STATE_DIR/topside_history)")
     p.add_argument("--out", default="out/topside", help="folder for the TDA figures")
     p.set_defaults(func=_cmd_topside)
+    p.format_help = _with_exit_statuses(p)
 
     _add_eof_parsers(sub)
 
     p = sub.add_parser("warmup", help="compile the numba kernels into the on-disk cache")
     p.set_defaults(func=_cmd_warmup)
     return parser
+
+
+def _with_exit_statuses(parser: argparse.ArgumentParser):
+    """`vo topside --help` ends with the console's exit statuses (topside.console.errors, their one definition),
+    imported only when help is asked for: building the parser must not import topside (the vehicle runs `vo`)."""
+    plain = parser.format_help
+
+    def format_help() -> str:
+        from topside.console.errors import EXIT_STATUS_TEXT
+
+        parser.epilog = EXIT_STATUS_TEXT
+        return plain()
+
+    return format_help
+
+
+def _parse_topside_json(parser: argparse.ArgumentParser, argv: list[str]):
+    """Parse `vo topside ... --json`: that call promises JSON objects only on stderr, so argparse's usage error
+    (prose, from the main parser or the subcommand's) is caught and printed as one object; the status stays 2."""
+    import contextlib
+    import io
+    import json
+
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured):
+            return parser.parse_args(argv)
+    except SystemExit as exc:
+        if exc.code in (0, None):
+            raise
+        lines = captured.getvalue().strip().splitlines()
+        message = next((line.split("error: ", 1)[1] for line in reversed(lines) if "error: " in line),
+                       " ".join(lines) or "bad arguments")
+        usage = " ".join(line.strip() for line in lines if "error: " not in line)
+        print(json.dumps({"error": message, "kind": "UsageError", "usage": usage, "exit": 2}), file=sys.stderr,
+              flush=True)
+        raise SystemExit(2) from None
 
 
 # Options whose value is a comma-separated list of numbers, which may start with a minus sign.
@@ -741,15 +806,18 @@ _EXTRAS = {"scipy": "topside", "prompt_toolkit": "topside", "gsw": "topside", "m
 
 def main(argv=None) -> int:
     argv = _joined_list_values(list(sys.argv[1:] if argv is None else argv))
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = _parse_topside_json(parser, argv) if argv[:1] == ["topside"] and "--json" in argv else parser.parse_args(argv)
     try:
         return args.func(args)
     except ModuleNotFoundError as exc:
         extra = _EXTRAS.get((exc.name or "").split(".")[0])
         if extra is None:
             raise
-        print(f"vo {args.command}: error: it needs {exc.name}, which this install lacks:"
-              f" pip install 'virtual-ocean[{extra}]'", file=sys.stderr)
+        message = f"it needs {exc.name}, which this install lacks: pip install 'virtual-ocean[{extra}]'"
+        if args.command == "topside" and args.json:
+            return _topside_usage_error(message, True)
+        print(f"vo {args.command}: error: {message}", file=sys.stderr)
         return 2
     except Exception as exc:
         # A project error is the user's to fix: one line, exit status 2. Anything else is a bug: the traceback.

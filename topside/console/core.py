@@ -1,8 +1,10 @@
 """The console's state and its one entry point, `Console.execute(line)`, shared by the interactive app and script mode.
 
 A command's handler returns a `Result`; `execute` renders it as text for people or as JSON for machines, and turns
-a `ConsoleError` into one `error: ...` line. Nothing here knows about prompt_toolkit: the front end passes a `UI`
-(confirmation, progress, asynchronous notices).
+a `ConsoleError` into one `error: ...` line. Any other exception is a bug somewhere below the handler (the tracer,
+a reader): it becomes one `internal error` line too, with its traceback in the crash log (`crashlog.CrashLog`),
+and the console goes on: a session holding a cast, a ranking and a prepared message must not die of one command.
+Nothing here knows about prompt_toolkit: the front end passes a `UI` (confirmation, progress, asynchronous notices).
 """
 
 from __future__ import annotations
@@ -15,16 +17,27 @@ from pathlib import Path
 from typing import Protocol, TextIO
 
 from . import commands
-from .errors import ConsoleError, UsageError
+from .crashlog import Crash, CrashLog
+from .errors import ConsoleError, Quit, UsageError
 from .messages import MessageBuilder, Prepared, read_key
 from .render import Result, wrap
 from .state import SequenceStore, default_state_dir
 
 
+def _default_kde_margin() -> float:
+    """The vehicle daemon's own default `[environment] kde_margin`, read from its configuration class, so that the
+    console's idea of what the vehicle accepts cannot drift from the daemon's when nobody says otherwise."""
+    import dataclasses
+
+    from onboard.daemon.config import EnvironmentConfig
+
+    return next(f.default for f in dataclasses.fields(EnvironmentConfig) if f.name == "kde_margin")
+
+
 class UI(Protocol):
     interactive: bool
 
-    def confirm(self, question: str) -> bool: ...
+    def confirm(self, question: str, warning: str | None = None) -> bool: ...
 
     def progress(self, done: int, total: int, what: str) -> None: ...
 
@@ -46,6 +59,10 @@ class Options:
     tx_window: object = None  # onboard.daemon.TxWindow: the topside modem's own TDMA slot; None: send at once
     json: bool = False
     yes: bool = False
+    # The vehicle accepts weights inside each EOF's KDE support widened by this fraction of its width on either
+    # side (its configuration's [environment] kde_margin; onboard.daemon.state.weight_bounds): `rank` marks and
+    # `choose` refuses rows outside it, so that the operator never sends what the vehicle would reject.
+    kde_margin: float = field(default_factory=_default_kde_margin)
 
 
 class Console:
@@ -56,7 +73,9 @@ class Console:
         key = read_key(options.key_file) if options.key_file else None
         self.builder = MessageBuilder(key)
         self.sequences = SequenceStore(Path(options.state_dir) / "topside_sequence.json")
-        self.link = None  # opened by the front end (link.ModemLink) when --port is given
+        self.link = None  # link.ModemLink: opened by `attach` (--port at start, or the `port` command)
+        self.crash_log = CrashLog(Path(options.state_dir))
+        self.failure: str | None = None  # why the last `execute` returned False: "command" or "internal"
         # TDA state, filled by the commands in order: cast -> rank -> choose -> send
         self.mode = "full"
         self.eof_sets: dict | None = None  # name -> EofSet, read lazily from vo_dir
@@ -67,7 +86,10 @@ class Console:
         self.gridded = None
         self.ranking = None
         self.ranking_label = ""
+        self.plausibility = None  # topside.tda.TrainingCheck of the cast against the set, from `rank`
+        self.row_checks: dict = {}  # rank -> topside.tda.RowCheck (sendable, outside the KDE), from `rank`
         self.prepared: Prepared | None = None
+        self.prepared_transmitted = False  # the prepared message went on the air at least once (then quit asks not)
         self.last_accepted: dict | None = None  # the last send the vehicle accepted
         self.last_plot: list[Path] = []
 
@@ -153,6 +175,29 @@ class Console:
         known = ", ".join(f"{n} (0x{s.set_id:08x})" for n, s in sets.items())
         raise UsageError(f"no loaded EOF set {text!r}; loaded: {known}")
 
+    # --- the topside modem -----------------------------------------------------------------------------------------
+
+    def attach(self, url: str) -> None:
+        """Open the topside modem on `url` (the --port option at start, or `port DEVICE` at any time).
+
+        Nothing of the TDA state is touched: a modem plugged in after an hour of ranking must not cost the ranking.
+        The same device is closed before it is reopened (a serial port is opened once); another device is opened
+        first, and the old link is closed only once the new one is there, so a failure leaves the old link working.
+        Raises `LinkError` when the port cannot be opened or the modem does not tell its id.
+        """
+        from .link import ModemLink
+
+        old = self.link
+        if old is not None and old.url == url:
+            old.close()
+            self.link = old = None
+        link = ModemLink(url, self.builder, notice=self.ui.notice, modem_id=self.options.modem_id,
+                         tx_window=self.options.tx_window, on_crash=self.crash_log.record)
+        link.open()
+        self.link = link
+        if old is not None:
+            old.close()
+
     # --- time -----------------------------------------------------------------------------------------------------
 
     def now_s(self) -> float:
@@ -185,19 +230,31 @@ class Console:
         words = line.split()
         if words and words[-1] == "--json":
             as_json, line = True, line.rstrip()[: -len("--json")]
+        self.failure = None
         try:
             result = self.run(line)
+            if result is not None:
+                self.render(result, as_json)
+        except (Quit, KeyboardInterrupt, BrokenPipeError):
+            raise  # leaving, Ctrl-C and a closed stdout are the front end's to handle
         except ConsoleError as exc:
+            self.failure = "command"
             self.report_error(line, exc, as_json)
             return False
-        if result is not None:
-            self.render(result, as_json)
+        except Exception as exc:  # noqa: BLE001 - a bug below a handler: logged, one line, the session goes on
+            self.failure = "internal"
+            self.report_crash(self.crash_log.record(exc, line), as_json)
+            return False
         return True
 
     def render(self, result: Result, as_json: bool | None = None) -> None:
+        """Text (then its warnings, the last thing read before the prompt) or JSON: data on stdout, state changes on
+        stderr, and each warning as its own JSON object on stderr, so that stdout stays pure data for a pipe."""
         if not (self.options.json if as_json is None else as_json):
             if result.text:
                 print(result.text, file=self.out, flush=True)
+            for warning in result.warnings:
+                print(wrap(f"WARNING: {warning['warning']}"), file=self.out, flush=True)
             return
         stream = self.err if result.state else self.out
         if result.rows:
@@ -206,16 +263,24 @@ class Console:
         elif result.data is not None:
             print(json.dumps(result.data), file=stream)
         stream.flush()
+        for warning in result.warnings:
+            print(json.dumps(warning), file=self.err, flush=True)
 
     def report_error(self, line: str, exc: ConsoleError, as_json: bool | None = None) -> None:
         if self.options.json if as_json is None else as_json:
             record = {"error": str(exc), "kind": type(exc).__name__, "line": line.strip()}
-            for name in ("result", "sequence"):
+            for name in ("result", "sequence", "rank", "eof", "weight_mps", "bound", "low_mps", "high_mps"):
                 if hasattr(exc, name):
                     record[name] = getattr(exc, name)
             print(json.dumps(record), file=self.err, flush=True)
         else:
             print(wrap(f"error: {exc}"), file=self.err, flush=True)
+
+    def report_crash(self, crash: Crash, as_json: bool | None = None) -> None:
+        if self.options.json if as_json is None else as_json:
+            print(json.dumps(crash.record()), file=self.err, flush=True)
+        else:
+            print(wrap(crash.text()), file=self.err, flush=True)
 
     def close(self) -> None:
         if self.link is not None:

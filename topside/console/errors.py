@@ -1,6 +1,27 @@
-"""Errors of the topside console. The front ends catch `ConsoleError`; subclasses say what the operator does next."""
+"""Errors of the topside console and its exit statuses. The front ends catch `ConsoleError`; subclasses say what the
+operator does next. Anything else a command raises is a bug: logged with its traceback (`crashlog`), one line on
+screen, and the session goes on (a script stops with EXIT_INTERNAL)."""
 
 from __future__ import annotations
+
+# Exit statuses of `vo topside`, documented in `vo topside --help` and README. A script that drives the console
+# must tell "the command failed" (e.g. no Ack: try again) from "the console was called wrongly" (fix the call) and
+# from "the console has a bug" (report it, with the log): each has its own number, and a crash is never 1.
+EXIT_OK = 0
+EXIT_FAILED = 1  # a command of the script failed (error line printed), or quitting was refused
+EXIT_USAGE = 2  # the call is wrong: bad option, unreadable script or key, a port that cannot be opened
+EXIT_INTERNAL = 3  # an unexpected error (a bug); its traceback is in STATE_DIR/topside_errors.log
+EXIT_INTERRUPTED = 130  # Ctrl-C in script mode
+EXIT_BROKEN_PIPE = 141  # the reader of stdout went away (`... --json | head`)
+
+EXIT_STATUS_TEXT = (
+    "exit status: 0 every command succeeded (interactive: the operator quit);\n"
+    "  1 a script command failed (its error is printed; later lines did not run),\n"
+    "    or a script's `quit` would drop a prepared, unsent message without --yes;\n"
+    "  2 usage: a bad option, an unreadable script or key file, a port that cannot be opened;\n"
+    "  3 internal error (a bug): one line on stderr, the traceback in STATE_DIR/topside_errors.log;\n"
+    "  130 interrupted (Ctrl-C in script mode); 141 stdout closed by its reader."
+)
 
 
 class ConsoleError(Exception):
@@ -38,6 +59,21 @@ class Rejected(ConsoleError):
         super().__init__(message)
         self.result = result
         self.sequence = sequence
+
+
+class UnsendableRow(ConsoleError):
+    """`choose N` refused a ranked row: one of its weights lies outside what the vehicle or the codec accepts.
+
+    Carries the first offending EOF (1-based), its weight and the bound, so that a script can say which."""
+
+    def __init__(self, message: str, rank: int, eof: int, weight_mps: float, bound: str, low_mps: float, high_mps: float):
+        super().__init__(message)
+        self.rank = rank
+        self.eof = eof
+        self.weight_mps = weight_mps
+        self.bound = bound
+        self.low_mps = low_mps
+        self.high_mps = high_mps
 
 
 class StateFileError(ConsoleError):

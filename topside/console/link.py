@@ -70,8 +70,9 @@ def query_modem_id(url: str, timeout_s: float = 3.0) -> int:
 
 class ModemLink:
     def __init__(self, url: str, builder, notice: Callable[[str], None] = lambda text: None, modem_id: int | None = None,
-                 tx_window=None):
+                 tx_window=None, on_crash: Callable[[BaseException], object] | None = None):
         self.url = url
+        self.on_crash = on_crash  # logs an unexpected error of the driver thread (the console's crash log)
         self.tx_window = tx_window
         self.builder = builder
         self.notice = notice
@@ -81,6 +82,7 @@ class ModemLink:
         self.counters = collections.Counter()
         self.received: collections.deque[Received] = collections.deque(maxlen=MAX_RECEIVED)
         self.statuses: dict[int, Received] = {}  # the last VehicleStatus per sending modem
+        self.heard: dict[int, Received] = {}  # the last message of any kind per sending modem
         self.session: ModemSession | None = None
         self.serial: SerialLink | None = None
         self._next_index = 0
@@ -118,13 +120,24 @@ class ModemLink:
     # --- the driver thread ------------------------------------------------------------------------------------------
 
     def _run(self) -> None:
-        while not self._stop.is_set():
-            events = self.serial.poll(0.1)
-            if events:
-                with self._changed:
-                    for event in events:
-                        self._event(event)
-                    self._changed.notify_all()
+        """The driver loop. An unexpected error here would otherwise end the thread silently and leave a console
+        that looks attached but hears nothing: it is logged, the state says FAULT and the operator is told."""
+        try:
+            while not self._stop.is_set():
+                events = self.serial.poll(0.1)
+                if events:
+                    with self._changed:
+                        for event in events:
+                            self._event(event)
+                        self._changed.notify_all()
+        except Exception as exc:  # noqa: BLE001 - reported, not swallowed: the state and a notice say so
+            crash = self.on_crash(exc, f"(topside modem driver on {self.url})") if self.on_crash else None
+            where = f"; traceback in {crash.log_path}" if getattr(crash, "log_path", None) else ""
+            with self._changed:
+                self.state = f"FAULT: driver stopped ({type(exc).__name__}: {exc})"
+                self._changed.notify_all()
+            self.notice(f"topside modem: the driver stopped on an internal error ({type(exc).__name__}: {exc}){where};"
+                        f" `port {self.url}` reopens it")
 
     def _event(self, event) -> None:
         if isinstance(event, Connected):
@@ -166,6 +179,8 @@ class ModemLink:
             self._next_index += 1
             self.received.append(item)
             self.counters[f"rx {decoded.name}"] += 1
+            if src is not None:
+                self.heard[src] = item
             if decoded.name == "VehicleStatus":
                 self.statuses[src] = item
             elif decoded.name == "Ack" and self._awaited != (decoded.values["acked_id"], decoded.values["acked_sequence"]):
@@ -196,6 +211,10 @@ class ModemLink:
     def status_of(self, vehicle: int) -> Received | None:
         """The last VehicleStatus heard from modem `vehicle`."""
         return self.statuses.get(vehicle)
+
+    def heard_from(self, src: int) -> Received | None:
+        """The last message of any kind (VehicleStatus, Ack, ...) decoded from modem `src` since the port opened."""
+        return self.heard.get(src)
 
     def mark(self) -> int:
         """The index the next received message will get (to wait for answers heard after this point)."""

@@ -19,16 +19,19 @@ class Result:
     data: object = None
     rows: bool = False   # data is a table: one JSON object per line
     state: bool = False  # the command only changed state: in --json mode its record goes to stderr, not stdout
+    warnings: list = dataclasses.field(default_factory=list)  # {"warning": text, ...figures}: shown after the text
 
 
 TEXT_ROWS = 15  # rows of the ranking shown as text (the table then fits 80 x 24); --json prints them all
 
 
 def wrap(text: str, width: int = 79) -> str:
-    """Long lines folded at words, continuation indented: errors and notices stay readable at 80 columns."""
+    """Long lines folded at spaces, continuation indented: errors and notices stay readable at 80 columns. A word
+    is never split (nor at its hyphens), so a file path or a device name can still be copied from the screen."""
     import textwrap
 
-    return "\n".join(textwrap.fill(line, width, subsequent_indent="  ") if len(line) > width else line
+    return "\n".join(textwrap.fill(line, width, subsequent_indent="  ", break_on_hyphens=False,
+                                    break_long_words=False) if len(line) > width else line
                      for line in text.splitlines())
 
 
