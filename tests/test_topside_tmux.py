@@ -105,5 +105,15 @@ def test_a_ranking_fits_the_screen_and_ranks_complete(screen, data_dir):
     assert "link: none" in lines[-1]  # the toolbar is still at the bottom
     assert all(len(line.rstrip()) <= 80 for line in lines)
     screen.keys("show ", "Tab", "Tab", "Enter")  # Tab shows the ranks, Tab again takes the first (1)
-    screen.wait_for("o cast (1 m bins)")  # the end of `show 1`, its sketch; the start is in the scrollback
-    assert "vo> show 1\nrank 1: EOFs 1 2 - 4 - 6 7 (combo 107)" in screen.text(history=60)
+    # Each page of `show` fits the 80 x 24 screen: its command line, its first and last lines and the toolbar are
+    # all visible at once, nothing scrolled away.
+    for command, first, last in (("show 1", "rank 1: EOFs 1 2 - 4 - 6 7 (combo 107)", "`show 1 sketch`: cast vs"),
+                                 ("show 1 sketch", "rank 1: EOFs 1 2 - 4 - 6 7 (combo 107)", "o cast (1 m bins)")):
+        if command != "show 1":
+            screen.keys("C-l", command, "Enter")  # a clear screen, as the operator's Ctrl-L
+        shown = screen.wait_for(last, bottom="link: none")
+        lines = shown.rstrip("\n").splitlines()
+        start = next(i for i, line in enumerate(lines) if line.rstrip() == f"vo> {command}")
+        assert lines[start + 1].startswith(first), shown
+        assert any(last in line for line in lines[start:]) and "link: none" in lines[-1]
+        assert all(len(line.rstrip()) <= 80 for line in lines)

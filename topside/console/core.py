@@ -88,6 +88,7 @@ class Console:
         self.ranking_label = ""
         self.plausibility = None  # topside.tda.TrainingCheck of the cast against the set, from `rank`
         self.row_checks: dict = {}  # rank -> topside.tda.RowCheck (sendable, outside the KDE), from `rank`
+        self.checked_ranking = None  # the ranking `row_checks` were made for
         self.prepared: Prepared | None = None
         self.prepared_transmitted = False  # the prepared message went on the air at least once (then quit asks not)
         self.last_accepted: dict | None = None  # the last send the vehicle accepted

@@ -8,10 +8,10 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from .errors import AckTimeout, ConsoleError, NotReadyError, Quit, Rejected, UsageError
+from .errors import AckTimeout, ConsoleError, NotReadyError, Quit, Rejected, UnsendableRow, UsageError
 from .messages import RATE, Prepared
 from . import render
-from .render import Result
+from .render import Result, wrap
 
 
 def _result(*args, **kwargs) -> Result:
@@ -101,6 +101,7 @@ def _set_cast(console, cast, label: str):
     console.cast, console.cast_label, console.gridded = cast, label, gridded
     console.ranking = None
     console.prepared = None
+    console.prepared_transmitted = False
     return _result(render.cast_text(console), render.cast_record(console), state=True)
 
 
@@ -174,10 +175,53 @@ def cmd_rank(console, words):
 
     ranking = tda.rank(gridded, console.eof_set, mode=console.mode, config=tda.RankConfig(), progress=progress)
     elapsed = time.perf_counter() - started
-    console.ranking = ranking
+    training = tda.training_check(gridded, console.eof_set, set_name=console.eof_set_name, cast_label=console.cast_label)
+    checks = _check_rows(console, ranking)
+    console.ranking, console.plausibility = ranking, training
     console.ranking_label = f"{console.cast_label}, {console.mode} mode, {console.eof_set_name}"
-    rows = ranking.to_json_rows()
-    return _result(render.ranking_table(console, rows, elapsed, shown), rows, rows=True)
+    rows = [dict(row, **checks[row["rank"]].to_json()) for row in ranking.to_json_rows()]
+    warnings = _ranking_warnings(training, checks)
+    if shown == render.TEXT_ROWS:  # the default view fits 80 x 24: the warnings take the place of rows
+        taken = sum(len(wrap(f"WARNING: {w['warning']}").splitlines()) for w in warnings)
+        shown = max(3, shown - taken)
+    return Result(render.ranking_table(console, rows, elapsed, shown), rows, rows=True, warnings=warnings)
+
+
+def _check_rows(console, ranking) -> dict:
+    """Every row's weights against the training KDE, the vehicle's bounds and the codec's (rank -> RowCheck),
+    kept with the ranking they were made for: `choose` must refuse exactly what `rank` marked."""
+    from topside import tda
+
+    if console.checked_ranking is not ranking:
+        bounds = tda.WeightBounds.for_set(ranking.eof_set, console.options.kde_margin,
+                                          console.builder.weight_wire_bounds(), set_name=console.eof_set_name)
+        console.row_checks = {row.rank: tda.check_row(row.weights, row.eofs, bounds) for row in ranking.rows}
+        console.checked_ranking = ranking
+    return console.row_checks
+
+
+def _ranking_warnings(training, checks: dict) -> list[dict]:
+    """The warnings `rank` prints under its table (and as JSON objects on stderr): the cast outside the set's
+    training, with the figure; rows that cannot be sent; rows outside the training KDE that can."""
+    warnings = []
+    if training.outside:
+        warnings.append({"warning": training.text(), "kind": "outside_training", **training.to_json()})
+    total = len(checks)
+    refused = [n for n, c in checks.items() if not c.sendable]
+    atypical = [n for n, c in checks.items() if c.sendable and c.outside_kde]
+    sendable = sorted(n for n, c in checks.items() if c.sendable)
+    if refused:
+        how_many = f"{len(refused)} of {total} rows" if sendable else f"none of the {total} rows"
+        best = f"; the best sendable row is rank {sendable[0]}" if sendable else ""
+        warnings.append({"warning": f"{how_many} can{'not' if sendable else ''} be sent (send NO: a weight outside what"
+                                    f" the vehicle accepts or the codec carries); `choose` refuses them{best}",
+                         "kind": "unsendable_rows", "rows": len(refused), "of": total,
+                         "best_sendable_rank": sendable[0] if sendable else None})
+    if atypical:
+        warnings.append({"warning": f"{len(atypical)} of {total} rows have weights outside the training KDE (send kde):"
+                                    " the vehicle accepts them within its kde_margin, but no training profile had them",
+                         "kind": "outside_kde_rows", "rows": len(atypical), "of": total})
+    return warnings
 
 
 def _need_ranking(console):
@@ -203,6 +247,7 @@ def cmd_sets(console, words):
             console.eof_set_name = name
             console.ranking = None
             console.prepared = None
+            console.prepared_transmitted = False
             if console.cast is not None:
                 console.gridded = tda.preprocess(console.cast, console.eof_set.depth_m)
         return _result(f"ranking with EOF set {name} (0x{console.eof_set.set_id:08x})",
@@ -221,17 +266,25 @@ def cmd_sets(console, words):
 
 @_tda_errors
 def cmd_show(console, words):
+    """`show N` is the numbers, `show N sketch` the picture: each page fits 80 x 24 with the prompt and toolbar
+    (the whole was 39 lines and scrolled its start away). --json carries everything either way."""
     from topside import tda
 
-    if len(words) != 1:
-        raise UsageError("usage: show N")
+    if len(words) not in (1, 2) or (len(words) == 2 and words[1] not in tda.SHOW_PAGES):
+        raise UsageError(f"usage: show N [{'|'.join(tda.SHOW_PAGES)}]")
     n = _rank(console, words[0])
+    page = words[1] if len(words) == 2 else "weights"
     ranking = console.ranking
     row = ranking.row(n)
+    check = _check_rows(console, ranking)[n]
     record = render.jsonable(row.to_json())
     record["percentiles"] = render.jsonable(tda.weight_percentiles(ranking.eof_set, row.weights, row.eofs))
     record["ranging_error"] = render.jsonable(tda.nominal_ranging_error(ranking, n))
-    return _result(tda.show_text(ranking, n, width=79), record)
+    record.update(check.to_json())
+    text = tda.show_text(ranking, n, width=79, page=page)
+    if page == "weights":
+        text += "\n" + render.send_verdict(check) + f"\n`show {n} sketch`: cast vs estimate; `choose {n}` prepares it"
+    return _result(text, record)
 
 
 @_tda_errors
@@ -261,9 +314,30 @@ def cmd_choose(console, words):
     eof_set = console.eof_set
     if len(weights) != eof_set.num_eofs:
         raise ConsoleError(f"rank {n} has {len(weights)} weights but set {console.eof_set_name} has {eof_set.num_eofs} EOFs")
+    check = _check_rows(console, console.ranking)[n]
+    first = check.first_refusal()
+    if first is not None:
+        sendable = sorted(r for r, c in console.row_checks.items() if c.sendable)
+        instead = (f"rank {sendable[0]} is the best sendable row" if sendable else
+                   "no row of this ranking can be sent (`sets` compares the loaded EOF sets; `base-offset` is the"
+                   " backdoor when none fits)")
+        raise UnsendableRow(f"rank {n} cannot be sent: {check.refusal()}. Nothing prepared; {instead}", n, first.eof,
+                            first.weight_mps, first.bound, first.low_mps, first.high_mps)
     summary = f"rank {n} of {console.ranking_label}"
     console.prepared = console.builder.prepare_update(eof_set.set_id, weights, summary)
-    return _result(render.prepared_text(console, console.prepared, weights), console.prepared.describe())
+    console.prepared_transmitted = False
+    warnings = []
+    if check.outside_kde:
+        listed = ", ".join(map(str, check.outside_kde))
+        warnings.append({"warning": f"EOF{'s' if len(check.outside_kde) > 1 else ''} {listed} of rank {n} lie outside"
+                                    " the training KDE: the vehicle accepts them within its kde_margin, but no training"
+                                    " profile had such weights", "kind": "outside_kde", "rank": n,
+                         "eofs": list(check.outside_kde)})
+    if console.plausibility is not None and console.plausibility.outside:
+        warnings.append({"warning": console.plausibility.text(), "kind": "outside_training",
+                         **console.plausibility.to_json()})
+    return Result(render.prepared_text(console, console.prepared, weights), console.prepared.describe(),
+                  warnings=warnings)
 
 
 def cmd_select_set(console, words):
@@ -271,6 +345,7 @@ def cmd_select_set(console, words):
         raise UsageError("usage: select-set ID")
     name, eof_set = console.find_set(words[0])
     console.prepared = console.builder.prepare_select(eof_set.set_id, f"switch to set {name}")
+    console.prepared_transmitted = False
     return _result(render.prepared_text(console, console.prepared), console.prepared.describe())
 
 
@@ -289,6 +364,7 @@ def cmd_base_offset(console, words):
     described = ", ".join(f"{eof_set.depth_m[k]:g} m {v:+.2f}" for k, v in sorted(offsets.items())) or "restore baseval"
     summary = f"base offset of set {console.eof_set_name}: {described}"
     console.prepared = console.builder.prepare_base_offset(eof_set.set_id, offsets, summary)
+    console.prepared_transmitted = False
     return _result(render.prepared_text(console, console.prepared), console.prepared.describe())
 
 

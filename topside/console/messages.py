@@ -79,6 +79,13 @@ class MessageBuilder:
         quantised = {k: decoded.values.get(k, []) for k in quantised_keys}
         return Prepared(name, values, summary, quantised, size, self.signing is not None)
 
+    def weight_wire_bounds(self) -> tuple[float, float]:
+        """(min, max) of EofWeight.weight in m/s, as the schema declares them: the only weights EnvironmentUpdate
+        can carry. Read from the schema, not repeated, so a wider field in environment.toml widens the check."""
+        schema = self.plain.schema("EofWeight")
+        field_def = next(f for f in schema.fields if f.name == "weight")
+        return float(field_def.codec.low), float(field_def.codec.high)
+
     def prepare_update(self, eof_set_id: int, weights: Sequence[float], summary: str) -> Prepared:
         """Every EOF of the set gets a weight (unused ones 0), so no weight of an earlier update survives."""
         listed = [{"index": k + 1, "weight": float(w)} for k, w in enumerate(weights)]

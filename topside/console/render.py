@@ -102,15 +102,30 @@ def _eofs(row) -> str:
 
 
 def ranking_table(console, rows: list[dict], elapsed_s: float, shown: int | None = TEXT_ROWS) -> str:
+    """The ranking as text. The `send` column says whether `choose` will take the row: ok, kde (sendable, but a
+    weight lies outside the training KDE) or NO (outside what the vehicle accepts or the codec carries)."""
     lines = [f"{console.ranking_label}: {len(rows)} subsets ranked in {elapsed_s:.2f} s",
-             "rank  EOFs            combo  env m/s  ray err m  spread m   penalty"]
+             "rank  EOFs            combo  env m/s  ray err m  spread m   penalty  send"]
     shown = len(rows) if shown is None else shown
     for row in rows[:shown]:
         lines.append(f"{row['rank']:>4}  {_eofs(row):<14}  {row['combo']:>5}  {row['env_mae_mps']:>7.3f}"
-                     f"  {row['ray_error_m']:>9.2f}  {row['ray_spread_m']:>8.2f}  {row['penalty']:>8.3f}")
+                     f"  {row['ray_error_m']:>9.2f}  {row['ray_spread_m']:>8.2f}  {row['penalty']:>8.3f}"
+                     f"  {row.get('send', ''):>4}")
     if len(rows) > shown:
         lines.append(f"({len(rows) - shown} more: `rank --all` or --json; `show N` for one)")
     return "\n".join(lines)
+
+
+def send_verdict(check) -> str:
+    """One line for `show N`: whether the row can be sent, and if not the first EOF and the bound it breaks."""
+    first = check.first_refusal()
+    if first is not None:
+        whose = "the codec's" if first.bound == "wire" else "the vehicle's"
+        return (f"send: NO (EOF {first.eof}: {first.weight_mps:.3f} m/s, outside {whose}"
+                f" {first.low_mps:.3f}..{first.high_mps:.3f})")
+    if check.outside_kde:
+        return f"send: ok, but EOF {', '.join(map(str, check.outside_kde))} outside the training KDE"
+    return "send: ok (every weight inside its training KDE)"
 
 
 def prepared_text(console, prepared, fitted=None) -> str:

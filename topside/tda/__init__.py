@@ -11,6 +11,8 @@ The console (`topside.console`) calls only the names exported here. A session go
                    progress=lambda done, total: ..., cancel=threading.Event())
     ranking.table_text(20); ranking.to_json_rows()              # rank --json: one dict per row
     show_text(ranking, 1)                                       # weights vs KDE, sketch, ranging error
+    training_check(gridded, eof_set).text()                     # is the cast inside the set's training?
+    check_row(row.weights, row.eofs, WeightBounds.for_set(eof_set, kde_margin, (-32.768, 32.767))).sendable
     plot_tda(ranking, 1, out_dir)                               # the five PNGs (matplotlib, lazily)
 
 `RankRow.to_json()` gives exactly {"rank", "eofs" (1-based), "combo", "env_mae_mps", "ray_error_m",
@@ -44,6 +46,7 @@ from .ingest import (
     sound_speed_from_tsp,
 )
 from .inspection import (
+    SHOW_PAGES,
     RangingError,
     WeightPercentile,
     nominal_ranging_error,
@@ -64,6 +67,15 @@ from .ranking import (
     fit_subsets,
     pinned_reference,
     rank,
+)
+from .plausibility import (
+    TRAINED_RESIDUAL_MPS,
+    RowCheck,
+    TrainingCheck,
+    WeightBounds,
+    WeightIssue,
+    check_row,
+    training_check,
 )
 from .selection import GOOD_FIT_MPS, SetChoice, choose_set, choose_set_text
 
@@ -108,7 +120,15 @@ __all__ = [
     "nominal_ranging_error",
     "sketch_profile",
     "show_text",
+    "SHOW_PAGES",
     "plot_tda",
     "plot_choose_set",
     "FIGURE_NAMES",
+    "TRAINED_RESIDUAL_MPS",
+    "TrainingCheck",
+    "WeightBounds",
+    "WeightIssue",
+    "RowCheck",
+    "training_check",
+    "check_row",
 ]

@@ -7,7 +7,8 @@
 - `sketch_profile(...)`: cast vs estimate as text, depth down the rows, at most 80 columns.
 - `nominal_ranging_error(ranking, rank)`: the ray-shift spread at each timefront, read as a nominal ranging
   error (m and % of the nominal range c(zs) t), as the thesis reads its relative ray-shift figure.
-- `show_text(ranking, rank)`: all of the above as one block for the console.
+- `show_text(ranking, rank, page=None)`: all of the above as one block, or one page of it ("weights": the
+  numbers, "sketch": the picture), each of which fits an 80 x 24 terminal with the console's prompt and toolbar.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ __all__ = [
     "sketch_profile",
     "nominal_ranging_error",
     "show_text",
+    "SHOW_PAGES",
     "TAIL_PERCENT",
 ]
 
@@ -135,19 +137,28 @@ def sketch_profile(gridded: GriddedCast, eof_set, weights, width: int = 80, heig
     return "\n".join(line[:width] for line in lines)
 
 
-def show_text(ranking, rank: int, width: int = 80) -> str:
-    """The whole `show N` block for a ranked row."""
+SHOW_PAGES = ("weights", "sketch")
+
+
+def show_text(ranking, rank: int, width: int = 80, page: str | None = None) -> str:
+    """The `show N` block for a ranked row: page "weights" (penalties, weights against the KDE, ranging error),
+    page "sketch" (cast vs estimate), or both (None). One page fits an 80 x 24 terminal with the prompt."""
+    if page not in (None, *SHOW_PAGES):
+        raise ValueError(f"page must be one of {SHOW_PAGES}, got {page!r}")
     row = ranking.row(rank)
     k = ranking.eof_set.num_eofs
-    lines = [
-        f"rank {row.rank}: EOFs {row.subset_label(k)} (combo {row.combo}), penalty {row.penalty:.3f} [{ranking.mode}]",
-        f"  env MAE {row.env_mae_mps:.3f} m/s (std {row.env_std_mps:.3f})   ray error {row.ray_error_m:.2f} m"
-        f"   spread {row.ray_spread_m:.2f} m",
-        "weights (m/s) and where they sit in the training KDE:",
-    ]
-    lines += ["  " + p.text() for p in weight_percentiles(ranking.eof_set, row.weights, row.eofs)]
-    lines.append("nominal ranging error (ray-shift spread) per timefront:")
-    lines += ["  " + e.text() for e in nominal_ranging_error(ranking, rank)]
-    lines += sketch_profile(ranking.gridded, ranking.eof_set, row.weights, width=width,
-                            label=f"rank {row.rank}").splitlines()
+    title = f"rank {row.rank}: EOFs {row.subset_label(k)} (combo {row.combo}), penalty {row.penalty:.3f} [{ranking.mode}]"
+    lines = [title]
+    if page in (None, "weights"):
+        lines += [
+            f"  env MAE {row.env_mae_mps:.3f} m/s (std {row.env_std_mps:.3f})   ray error {row.ray_error_m:.2f} m"
+            f"   spread {row.ray_spread_m:.2f} m",
+            "weights (m/s) and where they sit in the training KDE:",
+        ]
+        lines += ["  " + p.text() for p in weight_percentiles(ranking.eof_set, row.weights, row.eofs)]
+        lines.append("nominal ranging error (ray-shift spread) per timefront:")
+        lines += ["  " + e.text() for e in nominal_ranging_error(ranking, rank)]
+    if page in (None, "sketch"):
+        lines += sketch_profile(ranking.gridded, ranking.eof_set, row.weights, width=width, height=15,
+                                label=f"rank {row.rank}").splitlines()
     return "\n".join(line[:width] for line in lines)
