@@ -47,7 +47,7 @@ def test_suggest(text, kind, expected):
 
 
 def test_suggest_offers_nothing_past_the_arguments():
-    assert suggest("show 1 ", names()) == ("none", [])
+    assert suggest("show 1 sketch ", names()) == ("none", [])
     assert suggest("rank --all ", names()) == ("none", [])
     assert suggest("rank ", names())[1] == ["--top", "--all"]
     assert suggest("nonsense ", names()) == ("none", [])

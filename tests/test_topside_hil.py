@@ -156,8 +156,9 @@ def test_rejection_reason_is_reported(tmp_path, sim, data_dir):
     finally:
         receiver.close()
     assert done.returncode == 1
-    error = records(done.stderr)[-1]
+    *_, error, stopped = records(done.stderr)  # the error, then where the script stopped (JSON too)
     assert error["kind"] == "Rejected" and error["result"] == "UNKNOWN_SET"
+    assert stopped["exit"] == 1 and stopped["line"] == "send"
     offsets = receiver.received[0].values["offsets"]
     assert offsets == [{"level": 3, "offset": 0.5}, {"level": 10, "offset": -0.25}]
 
@@ -272,3 +273,51 @@ def test_status_is_shown_and_the_next_sequence_follows_the_vehicle(tmp_path, sim
     assert "EOF set 0xf822094b, weights hash 0xbeef, last sequence 77" in text
     assert receiver.received[0].values["sequence"] == 78  # ahead of what the vehicle last applied
     assert "accepted: vehicle 1 applied EnvironmentSelect sequence 78" in text
+
+
+def test_port_attaches_the_modem_at_runtime_keeping_the_ranking(tmp_path, sim, data_dir):
+    """No --port at start: an hour of casts and rankings, then the modem is plugged in. `port DEVICE` attaches it and
+    the ranking is still there to choose from; the first send warns that the vehicle was never heard (it asks
+    anyway); once its Ack was heard, the next send does not."""
+    from topside.console import Console, Options
+    from topside.console.app import ScriptUI
+
+    receiver = VehicleReceiver(sim, None)
+    receiver.start()
+    out, err = io.StringIO(), io.StringIO()
+    options = Options(data_dir=data_dir, vo_dir=data_dir, state_dir=tmp_path / "state", ack_timeout_s=20.0, yes=True)
+    console = Console(options, ScriptUI(True, err), out=out, err=err)
+    try:
+        for line in ("cast 2", "mode thesis", "rank"):
+            assert console.execute(line), err.getvalue()
+        ranking = console.ranking
+        assert not console.execute("status")  # no modem yet: says how to attach one
+        assert "`port DEVICE` attaches one" in err.getvalue()
+        assert console.execute(f"port {sim.port_map()['camp']['link']}"), err.getvalue()
+        assert console.link.state == "ready" and console.ranking is ranking and console.cast is not None
+        assert "the cast, the ranking and any prepared message are kept" in out.getvalue()
+        assert console.execute("choose 1") and console.execute("send"), err.getvalue()
+        first_send = err.getvalue()
+        assert "WARNING: vehicle 1 has never been heard on" in first_send
+        assert "although it was never heard? yes (--yes)" in first_send
+        assert console.execute("select-set eeof_itp_2013") and console.execute("send"), err.getvalue()
+        assert "never been heard" not in err.getvalue()[len(first_send):]  # its Ack was heard
+    finally:
+        console.close()
+        receiver.close()
+    assert [m.name for m in receiver.received] == ["EnvironmentUpdate", "EnvironmentSelect"]
+    assert "accepted: vehicle 1 applied EnvironmentUpdate sequence 1" in out.getvalue()
+
+
+def test_script_mode_without_yes_refuses_a_send_to_a_vehicle_never_heard_with_the_warning(tmp_path, sim, data_dir):
+    listener = Client(sim, "vehicle")
+    try:
+        done = run_console(tmp_path, sim.port_map()["camp"]["link"], "select-set eeof_itp_2013\nsend\n")
+    finally:
+        listener.close()
+    assert done.returncode == 1
+    records = [json.loads(line) for line in done.stderr.splitlines()]  # --json: stderr is JSON objects only
+    warning = next(r for r in records if "warning" in r)
+    assert warning["warning"].startswith("vehicle 1 has never been heard on")
+    assert next(r for r in records if "confirm" in r)["answer"] is False
+    assert sim.nodes["camp"].modem.counters["CATXP"] == 0

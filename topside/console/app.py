@@ -185,7 +185,7 @@ def run_script(console: Console, path: str) -> int:
         try:
             ok = console.execute(line)
         except Quit:
-            break
+            return EXIT_OK  # what quit would drop was confirmed (or there was nothing)
         except KeyboardInterrupt:
             _say(console, "notice", f"{path}:{number}: interrupted", script=path, line_number=number,
                  exit=EXIT_INTERRUPTED)

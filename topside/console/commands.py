@@ -69,18 +69,26 @@ TABLE: tuple[Command, ...] = (
             "rank   fits every non-empty subset of the set's EOFs to the cast, traces the\n"
             "       ray fan and ranks the fits by environmental and acoustic penalty.\n"
             "       Ctrl-C interrupts it. Columns: rank, EOFs used, combo index,\n"
-            "       mean |c - c_hat| (m/s), ray-shift error and spread (m), penalty.\n"
-            "       Shows the first 15 rows; `rank --top N` or `rank --all` for more\n"
+            "       mean |c - c_hat| (m/s), ray-shift error and spread (m), penalty,\n"
+            "       send: ok, kde (sendable, a weight outside the training KDE) or NO\n"
+            "       (a weight outside what the vehicle accepts, --kde-margin, or the\n"
+            "       codec's +-32.767 m/s: `choose` refuses it).\n"
+            "       Warns when the cast lies outside the set's training (more than\n"
+            "       5 m/s from anything its EOFs span inside their KDE supports).\n"
+            "       Shows up to 15 rows; `rank --top N` or `rank --all` for more\n"
             "       (--json prints every row).", handlers.cmd_rank, ("--top", "--all")),
     Command("sets", (Arg("ID", "set", optional=True),), "compare EOF sets / pick the mission's set",
             "sets      for the cast and every loaded VO file: the share of subset fits\n"
             "          with mean error <= 0.5 m/s and the best error (thesis Fig. 4.7)\n"
             "sets ID   rank with that set from now on (file name or 0x-id); sends nothing",
             handlers.cmd_sets),
-    Command("show", (Arg("N", "rank"),), "inspect one rank",
-            "show N   the weights and penalties of rank N, each weight's place in its\n"
-            "         EOF's training KDE (percentile, tail warning), the nominal ranging\n"
-            "         error per timefront and a sketch of cast vs estimate", handlers.cmd_show),
+    Command("show", (Arg("N", "rank"), Arg("PAGE", "page", optional=True, choices=("sketch",))), "inspect one rank",
+            "show N          the weights and penalties of rank N, each weight's place in\n"
+            "                its EOF's training KDE (percentile, tail warning), the\n"
+            "                nominal ranging error per timefront and whether it can be\n"
+            "                sent\n"
+            "show N sketch   cast vs estimate, depth down the screen\n"
+            "Each page fits 80 x 24; `show N --json` carries both.", handlers.cmd_show),
     Command("plot", (Arg("N", "rank", optional=True),), "write the TDA figures (PNG)",
             "plot [N]   writes the five TDA figures with rank N (default 1) highlighted\n"
             "           and prints their paths",
@@ -88,14 +96,16 @@ TABLE: tuple[Command, ...] = (
     Command("choose", (Arg("N", "rank"),), "prepare an EnvironmentUpdate from rank N",
             "choose N   builds the EnvironmentUpdate for rank N: every EOF's weight as\n"
             "           the vehicle will decode it (0.001 m/s steps), the message size,\n"
-            "           the frame and the rate. `send` transmits it.",
+            "           the frame and the rate. `send` transmits it. A row marked NO\n"
+            "           by `rank` is refused, naming the EOF and the bound.",
             handlers.cmd_choose),
     Command("send", (), "transmit the prepared message (asks first)",
             "send   asks for confirmation (script mode: only with --yes), transmits the\n"
             "       prepared message through the topside modem (signed when a key is\n"
             "       configured), waits for the vehicle's Ack and reports accepted or the\n"
             "       rejection reason. After a timeout nothing is resent until you `send`\n"
-            "       again (a new sequence number, after asking).",
+            "       again (a new sequence number, after asking). A vehicle never heard\n"
+            "       on this port (no VehicleStatus or Ack) is warned about in the question.",
             handlers.cmd_send),
     Command("select-set", (Arg("ID", "set"),), "prepare an EnvironmentSelect",
             "select-set ID   prepares the message that switches the vehicle to another\n"
@@ -114,9 +124,18 @@ TABLE: tuple[Command, ...] = (
             handlers.cmd_status),
     Command("link", (), "the topside modem port",
             "link   port, state, modem id, counters and the last modem error", handlers.cmd_link),
+    Command("port", (Arg("DEVICE", "file"),), "attach the topside modem now",
+            "port DEVICE   opens the topside modem on DEVICE (a serial device or a\n"
+            "              pyserial URL) without leaving: the cast, the ranking and a\n"
+            "              prepared message are kept. Replaces the current port once\n"
+            "              the new one is open (the same device is reopened).",
+            handlers.cmd_port),
     Command("help", (Arg("CMD", "command", optional=True),), "list commands, or explain one",
             "help       every command with one line each\nhelp CMD   the full help of CMD", None),
-    Command("quit", (), "leave the console", "quit   (also Ctrl-D) closes the port and leaves", handlers.cmd_quit),
+    Command("quit", (), "leave the console",
+            "quit   (also Ctrl-D) closes the port and leaves. With a prepared message\n"
+            "       that was never sent it asks first (a second Ctrl-D leaves anyway);\n"
+            "       a script's `quit` then fails unless --yes, and says so.", handlers.cmd_quit),
 )
 
 BY_NAME = {c.name: c for c in TABLE}

@@ -39,6 +39,8 @@ def suggest(text_before_cursor: str, names: Names) -> tuple[str, list[str]]:
     position = len(words) - 2  # index of the argument being typed
     if position >= 1 and words[-2] == "--file":
         return "file", []
+    if command.args and position < len(command.args) and command.args[position].kind == "file":
+        return "file", []  # e.g. `port /dev/tty...`
     if not command.args:
         return "none", []
     arg = command.args[min(position, len(command.args) - 1)]
@@ -51,6 +53,7 @@ def suggest(text_before_cursor: str, names: Names) -> tuple[str, list[str]]:
         "set": names.sets,
         "command": lambda: [c.name for c in TABLE],
         "level": names.levels,
+        "page": lambda: list(arg.choices),
         "rank-option": lambda: list(command.options) if position == 0 else [],
     }.get(arg.kind, lambda: [])()
     if position > 0 and arg.kind == "cast":

@@ -41,7 +41,15 @@ class NotReadyError(ConsoleError):
 
 
 class LinkError(ConsoleError):
-    """The topside modem cannot be reached or refused the transmission (after its limited retries)."""
+    """The topside modem cannot be reached or refused the transmission (after its limited retries).
+
+    `maybe_sent` is True when the frame may have gone on the air all the same (a cycle that started, an
+    interrupted wait): the console then treats the message as transmitted (not resent, `quit` does not call it
+    unsent)."""
+
+    def __init__(self, message: str, maybe_sent: bool = False):
+        super().__init__(message)
+        self.maybe_sent = maybe_sent
 
 
 class AckTimeout(ConsoleError):

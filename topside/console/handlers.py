@@ -8,7 +8,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from .errors import AckTimeout, ConsoleError, NotReadyError, Quit, Rejected, UnsendableRow, UsageError
+from .errors import AckTimeout, ConsoleError, LinkError, NotReadyError, Quit, Rejected, UnsendableRow, UsageError
 from .messages import RATE, Prepared
 from . import render
 from .render import Result, wrap
@@ -372,7 +372,7 @@ def cmd_base_offset(console, words):
 
 def _need_link(console):
     if console.link is None:
-        raise NotReadyError("no topside modem: start the console with --port DEVICE")
+        raise NotReadyError("no topside modem: `port DEVICE` attaches one (or start with --port DEVICE)")
     return console.link
 
 
@@ -384,10 +384,20 @@ REJECTION_HINTS = {
 }
 
 
-def _confirmed(console, prepared: Prepared, vehicle: int, sequence: int) -> bool:
+def _never_heard(link, vehicle: int) -> str | None:
+    """The warning for a vehicle this port has never decoded a message from: a send into silence is most often
+    a wrong --vehicle, a vehicle out of range or asleep, and then the Ack wait only tells so a minute later."""
+    if link.heard_from(vehicle) is not None:
+        return None
+    return (f"vehicle {vehicle} has never been heard on {link.url} (no VehicleStatus or Ack decoded since the port"
+            f" opened): it may be out of range or asleep, or not modem {vehicle} (--vehicle)")
+
+
+def _confirmed(console, prepared: Prepared, vehicle: int, sequence: int, warning: str | None = None) -> bool:
     question = (f"{prepared.name} ({prepared.summary}): {prepared.size_bytes} bytes, rate {RATE},"
-                f" {'signed' if prepared.authenticated else 'UNSIGNED'}.\nSend it to vehicle {vehicle} as sequence {sequence}?")
-    if console.ui.confirm(question):
+                f" {'signed' if prepared.authenticated else 'UNSIGNED'}.\nSend it to vehicle {vehicle} as sequence {sequence}"
+                f"{' although it was never heard' if warning else ''}?")
+    if console.ui.confirm(question, warning=warning):
         return True
     if not console.ui.interactive:
         raise ConsoleError("not sent: script mode sends only with --yes")
@@ -422,12 +432,17 @@ def cmd_send(console, words):
     status = link.status_of(vehicle)
     if status is not None:  # a lost or older state file: move ahead of what the vehicle applied
         console.sequences.observe_vehicle(status.values["last_sequence"])
-    if not _confirmed(console, prepared, vehicle, console.sequences.next_sequence):
+    if not _confirmed(console, prepared, vehicle, console.sequences.next_sequence, _never_heard(link, vehicle)):
         return _result("not sent", {"sent": False, "message": prepared.name})
     sequence = console.sequences.allocate()  # persisted before the frame exists: a number is never reused
     frame = console.builder.finalize(prepared, sequence, link.now_s())  # the modem's clock, as the vehicle's
     since = link.mark()
-    attempts = link.transmit(vehicle, frame, retries=console.options.retries)
+    try:
+        attempts = link.transmit(vehicle, frame, retries=console.options.retries)
+    except LinkError as exc:  # it may have gone on the air all the same: then `quit` must not call it unsent
+        console.prepared_transmitted = console.prepared_transmitted or exc.maybe_sent
+        raise
+    console.prepared_transmitted = True
     console.ui.notice(f"sent as sequence {sequence} (attempt {attempts}); waiting up to"
                       f" {console.options.ack_timeout_s:g} s for the Ack (Ctrl-C stops waiting)")
     ack = _await_ack(console, link, prepared, vehicle, sequence, since)
@@ -464,7 +479,36 @@ def cmd_link(console, words):
     return _result(render.link_text(record), record)
 
 
+def cmd_port(console, words):
+    """Attach the topside modem without leaving the console: an operator who plugs the modem in after an hour of
+    casts and rankings must not have to quit and lose them."""
+    if len(words) != 1:
+        raise UsageError("usage: port DEVICE (a serial device such as /dev/ttyUSB0, or a pyserial URL)")
+    previous = console.link.url if console.link is not None else None
+    try:
+        console.attach(words[0])
+    except ConsoleError as exc:
+        still = f"; still attached to {console.link.url}" if console.link is not None else ""
+        raise LinkError(f"port {words[0]} not attached: {exc}{still}") from None
+    record = console.link.describe()
+    record["next_sequence"] = console.sequences.next_sequence
+    record["replaced"] = previous
+    kept = "; the cast, the ranking and any prepared message are kept" if console.cast is not None else ""
+    return _result(render.link_text(record) + kept, record)
+
+
 def cmd_quit(console, words):
+    """Leave; but a prepared message that never went on the air is work the operator may have forgotten: ask
+    first (in a script, refuse unless --yes, and say why)."""
     _no_args(words, "quit")
+    prepared = console.prepared
+    if prepared is not None and not console.prepared_transmitted:
+        question = f"{prepared.name} ({prepared.summary}) is prepared and was never sent.\nQuit and drop it?"
+        if not console.ui.confirm(question):
+            if not console.ui.interactive:
+                raise ConsoleError(f"not quitting: {prepared.name} ({prepared.summary}) is prepared and was never"
+                                   " sent; a script drops it only with --yes (or `send` it first)")
+            return _result(f"not quitting: `send` transmits {prepared.name}; `quit` again asks again",
+                           {"quit": False, "prepared": prepared.name})
     raise Quit()
 

@@ -237,17 +237,17 @@ class ModemLink:
                 finished = self._wait(lambda: request in self._sends, cycle_timeout_s)
             except KeyboardInterrupt:
                 raise LinkError("interrupted: the frame is with the modem driver and may still be transmitted;"
-                                " watch for the Ack (`link`, `status`)") from None
+                                " watch for the Ack (`link`, `status`)", maybe_sent=True) from None
             outcome = self._sends.pop(request, None)
             if isinstance(outcome, SendDone):
                 self.counters["frames sent"] += 1
                 return attempt
             if not finished:
                 raise LinkError(f"the modem driver reported nothing within {cycle_timeout_s:g} s; the frame may have"
-                                " left: not repeated")
+                                " left: not repeated", maybe_sent=True)
             if outcome.transmitted:
                 raise LinkError(f"the packet went on the air but the cycle did not complete ({outcome.reason});"
-                                " not repeated")
+                                " not repeated", maybe_sent=True)
             reasons.append(outcome.reason)
             if attempt <= retries:
                 time.sleep(1.0)  # let a cycle of another host on this modem (the camp's beacon) finish
