@@ -78,3 +78,14 @@ def test_the_vehicles_kde_margin_moves_rows_from_kde_to_no(tmp_path, data_dir):
     assert "kde" not in strict.values()
     for combo, mark in default.items():
         assert strict[combo] == ("NO" if mark == "kde" else mark)
+
+
+def test_the_cast_itself_warns_before_any_ranking(tmp_path, data_dir):
+    # `rank` takes a minute (or fails): whether the set can represent the cast at all is said at `cast`.
+    console, ok, out, err = session(tmp_path, data_dir, f"cast --file {CASTS / 'sta0860.cnv'}", "cast 2",
+                                    json_mode=False)
+    assert ok == [True, True]
+    first, second = out.split("cast 2 (RBR", 1)
+    assert ("WARNING: sta0860.cnv lies outside what set eeof_itp_2013 was trained on: 89.3 m/s at 0 m"
+            in " ".join(first.split()))
+    assert "WARNING" not in second and console.plausibility is not None and not console.plausibility.outside

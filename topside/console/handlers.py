@@ -102,7 +102,22 @@ def _set_cast(console, cast, label: str):
     console.ranking = None
     console.prepared = None
     console.prepared_transmitted = False
-    return _result(render.cast_text(console), render.cast_record(console), state=True)
+    return Result(render.cast_text(console), render.cast_record(console), state=True,
+                  warnings=_training_warnings(console))
+
+
+def _training_warnings(console) -> list[dict]:
+    """The cast against the set's training, said as soon as the cast is loaded (before a ranking that takes a
+    minute, or fails): a cast the set cannot represent is the operator's first question, not the last."""
+    from topside import tda
+
+    if console.gridded is None or console.gridded.fit_problem(console.eof_set.num_eofs):
+        console.plausibility = None
+        return []
+    check = tda.training_check(console.gridded, console.eof_set, set_name=console.eof_set_name,
+                               cast_label=console.cast_label)
+    console.plausibility = check
+    return [{"warning": check.text(), "kind": "outside_training", **check.to_json()}] if check.outside else []
 
 
 @_tda_errors
@@ -250,8 +265,9 @@ def cmd_sets(console, words):
             console.prepared_transmitted = False
             if console.cast is not None:
                 console.gridded = tda.preprocess(console.cast, console.eof_set.depth_m)
-        return _result(f"ranking with EOF set {name} (0x{console.eof_set.set_id:08x})",
-                       {"set": name, "eof_set_id": console.eof_set.set_id}, state=True)
+        return Result(f"ranking with EOF set {name} (0x{console.eof_set.set_id:08x})",
+                      {"set": name, "eof_set_id": console.eof_set.set_id}, state=True,
+                      warnings=_training_warnings(console))
     _need_cast(console)
     choices = tda.choose_set(console.gridded, list(sets.values()))
     records = []
