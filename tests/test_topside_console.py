@@ -219,7 +219,9 @@ def test_cast_json_carries_the_gridded_casts_record(tmp_path, options):
     out, err = io.StringIO(), io.StringIO()
     console = Console(options, ScriptUI(False, err), out=out, err=err)
     assert console.execute(f"cast --file {CASTS / 'dPIRX003.cnv'}"), err.getvalue()
-    record = json.loads(err.getvalue().splitlines()[-1])
+    # The cast's record, then (a temperate cast against the Arctic set) its outside-the-training warning.
+    record, warning = map(json.loads, err.getvalue().splitlines()[-2:])
+    assert warning["kind"] == "outside_training" and warning["cast"] == "dPIRX003.cnv"
     gridded = console.gridded
     assert record["provenance"] == console.cast.provenance and record["provenance"].startswith("dPIRX003.cnv")
     assert record["warnings"] == list(console.cast.warnings) and record["notes"] == list(gridded.notes)
@@ -227,7 +229,7 @@ def test_cast_json_carries_the_gridded_casts_record(tmp_path, options):
     assert record["filled_levels_m"][:3] == [0.0, 2.0, 4.0] and record["min_depth_m"] > 160.0
     assert record["cast"] == "dPIRX003.cnv" and record["eof_set"] == console.eof_set_name  # the console's own keys
     assert console.execute(f"cast --file {CASTS / 'ctd001.cnv'}")
-    record = json.loads(err.getvalue().splitlines()[-1])
+    record = json.loads(err.getvalue().splitlines()[-2])
     assert record["latitude_deg"] == pytest.approx(56 + 52.31 / 60)
     assert record["longitude_deg"] == pytest.approx(-(164 + 3.02 / 60))
     assert record["time"] == "2018-04-30T19:11:51+00:00" and record["warnings"] == []
