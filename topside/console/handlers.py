@@ -8,10 +8,10 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from .errors import AckTimeout, ConsoleError, NotReadyError, Quit, Rejected, UsageError
+from .errors import AckTimeout, ConsoleError, LinkError, NotReadyError, Quit, Rejected, UnsendableRow, UsageError
 from .messages import RATE, Prepared
 from . import render
-from .render import Result
+from .render import Result, wrap
 
 
 def _result(*args, **kwargs) -> Result:
@@ -101,7 +101,23 @@ def _set_cast(console, cast, label: str):
     console.cast, console.cast_label, console.gridded = cast, label, gridded
     console.ranking = None
     console.prepared = None
-    return _result(render.cast_text(console), render.cast_record(console), state=True)
+    console.prepared_transmitted = False
+    return Result(render.cast_text(console), render.cast_record(console), state=True,
+                  warnings=_training_warnings(console))
+
+
+def _training_warnings(console) -> list[dict]:
+    """The cast against the set's training, said as soon as the cast is loaded (before a ranking that takes a
+    minute, or fails): a cast the set cannot represent is the operator's first question, not the last."""
+    from topside import tda
+
+    if console.gridded is None or console.gridded.fit_problem(console.eof_set.num_eofs):
+        console.plausibility = None
+        return []
+    check = tda.training_check(console.gridded, console.eof_set, set_name=console.eof_set_name,
+                               cast_label=console.cast_label)
+    console.plausibility = check
+    return [{"warning": check.text(), "kind": "outside_training", **check.to_json()}] if check.outside else []
 
 
 @_tda_errors
@@ -174,10 +190,53 @@ def cmd_rank(console, words):
 
     ranking = tda.rank(gridded, console.eof_set, mode=console.mode, config=tda.RankConfig(), progress=progress)
     elapsed = time.perf_counter() - started
-    console.ranking = ranking
+    training = tda.training_check(gridded, console.eof_set, set_name=console.eof_set_name, cast_label=console.cast_label)
+    checks = _check_rows(console, ranking)
+    console.ranking, console.plausibility = ranking, training
     console.ranking_label = f"{console.cast_label}, {console.mode} mode, {console.eof_set_name}"
-    rows = ranking.to_json_rows()
-    return _result(render.ranking_table(console, rows, elapsed, shown), rows, rows=True)
+    rows = [dict(row, **checks[row["rank"]].to_json()) for row in ranking.to_json_rows()]
+    warnings = _ranking_warnings(training, checks)
+    if shown == render.TEXT_ROWS:  # the default view fits 80 x 24: the warnings take the place of rows
+        taken = sum(len(wrap(f"WARNING: {w['warning']}").splitlines()) for w in warnings)
+        shown = max(3, shown - taken)
+    return Result(render.ranking_table(console, rows, elapsed, shown), rows, rows=True, warnings=warnings)
+
+
+def _check_rows(console, ranking) -> dict:
+    """Every row's weights against the training KDE, the vehicle's bounds and the codec's (rank -> RowCheck),
+    kept with the ranking they were made for: `choose` must refuse exactly what `rank` marked."""
+    from topside import tda
+
+    if console.checked_ranking is not ranking:
+        bounds = tda.WeightBounds.for_set(ranking.eof_set, console.options.kde_margin,
+                                          console.builder.weight_wire_bounds(), set_name=console.eof_set_name)
+        console.row_checks = {row.rank: tda.check_row(row.weights, row.eofs, bounds) for row in ranking.rows}
+        console.checked_ranking = ranking
+    return console.row_checks
+
+
+def _ranking_warnings(training, checks: dict) -> list[dict]:
+    """The warnings `rank` prints under its table (and as JSON objects on stderr): the cast outside the set's
+    training, with the figure; rows that cannot be sent; rows outside the training KDE that can."""
+    warnings = []
+    if training.outside:
+        warnings.append({"warning": training.text(), "kind": "outside_training", **training.to_json()})
+    total = len(checks)
+    refused = [n for n, c in checks.items() if not c.sendable]
+    atypical = [n for n, c in checks.items() if c.sendable and c.outside_kde]
+    sendable = sorted(n for n, c in checks.items() if c.sendable)
+    if refused:
+        how_many = f"{len(refused)} of {total} rows" if sendable else f"none of the {total} rows"
+        best = f"; the best sendable row is rank {sendable[0]}" if sendable else ""
+        warnings.append({"warning": f"{how_many} can{'not' if sendable else ''} be sent (send NO: a weight outside what"
+                                    f" the vehicle accepts or the codec carries); `choose` refuses them{best}",
+                         "kind": "unsendable_rows", "rows": len(refused), "of": total,
+                         "best_sendable_rank": sendable[0] if sendable else None})
+    if atypical:
+        warnings.append({"warning": f"{len(atypical)} of {total} rows have weights outside the training KDE (send kde):"
+                                    " the vehicle accepts them within its kde_margin, but no training profile had them",
+                         "kind": "outside_kde_rows", "rows": len(atypical), "of": total})
+    return warnings
 
 
 def _need_ranking(console):
@@ -203,10 +262,12 @@ def cmd_sets(console, words):
             console.eof_set_name = name
             console.ranking = None
             console.prepared = None
+            console.prepared_transmitted = False
             if console.cast is not None:
                 console.gridded = tda.preprocess(console.cast, console.eof_set.depth_m)
-        return _result(f"ranking with EOF set {name} (0x{console.eof_set.set_id:08x})",
-                       {"set": name, "eof_set_id": console.eof_set.set_id}, state=True)
+        return Result(f"ranking with EOF set {name} (0x{console.eof_set.set_id:08x})",
+                      {"set": name, "eof_set_id": console.eof_set.set_id}, state=True,
+                      warnings=_training_warnings(console))
     _need_cast(console)
     choices = tda.choose_set(console.gridded, list(sets.values()))
     records = []
@@ -221,17 +282,25 @@ def cmd_sets(console, words):
 
 @_tda_errors
 def cmd_show(console, words):
+    """`show N` is the numbers, `show N sketch` the picture: each page fits 80 x 24 with the prompt and toolbar
+    (the whole was 39 lines and scrolled its start away). --json carries everything either way."""
     from topside import tda
 
-    if len(words) != 1:
-        raise UsageError("usage: show N")
+    if len(words) not in (1, 2) or (len(words) == 2 and words[1] not in tda.SHOW_PAGES):
+        raise UsageError(f"usage: show N [{'|'.join(tda.SHOW_PAGES)}]")
     n = _rank(console, words[0])
+    page = words[1] if len(words) == 2 else "weights"
     ranking = console.ranking
     row = ranking.row(n)
+    check = _check_rows(console, ranking)[n]
     record = render.jsonable(row.to_json())
     record["percentiles"] = render.jsonable(tda.weight_percentiles(ranking.eof_set, row.weights, row.eofs))
     record["ranging_error"] = render.jsonable(tda.nominal_ranging_error(ranking, n))
-    return _result(tda.show_text(ranking, n, width=79), record)
+    record.update(check.to_json())
+    text = tda.show_text(ranking, n, width=79, page=page)
+    if page == "weights":
+        text += "\n" + render.send_verdict(check) + f"\n`show {n} sketch`: cast vs estimate; `choose {n}` prepares it"
+    return _result(text, record)
 
 
 @_tda_errors
@@ -261,9 +330,30 @@ def cmd_choose(console, words):
     eof_set = console.eof_set
     if len(weights) != eof_set.num_eofs:
         raise ConsoleError(f"rank {n} has {len(weights)} weights but set {console.eof_set_name} has {eof_set.num_eofs} EOFs")
+    check = _check_rows(console, console.ranking)[n]
+    first = check.first_refusal()
+    if first is not None:
+        sendable = sorted(r for r, c in console.row_checks.items() if c.sendable)
+        instead = (f"rank {sendable[0]} is the best sendable row" if sendable else
+                   "no row of this ranking can be sent (`sets` compares the loaded EOF sets; `base-offset` is the"
+                   " backdoor when none fits)")
+        raise UnsendableRow(f"rank {n} cannot be sent: {check.refusal()}. Nothing prepared; {instead}", n, first.eof,
+                            first.weight_mps, first.bound, first.low_mps, first.high_mps)
     summary = f"rank {n} of {console.ranking_label}"
     console.prepared = console.builder.prepare_update(eof_set.set_id, weights, summary)
-    return _result(render.prepared_text(console, console.prepared, weights), console.prepared.describe())
+    console.prepared_transmitted = False
+    warnings = []
+    if check.outside_kde:
+        listed = ", ".join(map(str, check.outside_kde))
+        warnings.append({"warning": f"EOF{'s' if len(check.outside_kde) > 1 else ''} {listed} of rank {n} lie outside"
+                                    " the training KDE: the vehicle accepts them within its kde_margin, but no training"
+                                    " profile had such weights", "kind": "outside_kde", "rank": n,
+                         "eofs": list(check.outside_kde)})
+    if console.plausibility is not None and console.plausibility.outside:
+        warnings.append({"warning": console.plausibility.text(), "kind": "outside_training",
+                         **console.plausibility.to_json()})
+    return Result(render.prepared_text(console, console.prepared, weights), console.prepared.describe(),
+                  warnings=warnings)
 
 
 def cmd_select_set(console, words):
@@ -271,6 +361,7 @@ def cmd_select_set(console, words):
         raise UsageError("usage: select-set ID")
     name, eof_set = console.find_set(words[0])
     console.prepared = console.builder.prepare_select(eof_set.set_id, f"switch to set {name}")
+    console.prepared_transmitted = False
     return _result(render.prepared_text(console, console.prepared), console.prepared.describe())
 
 
@@ -289,6 +380,7 @@ def cmd_base_offset(console, words):
     described = ", ".join(f"{eof_set.depth_m[k]:g} m {v:+.2f}" for k, v in sorted(offsets.items())) or "restore baseval"
     summary = f"base offset of set {console.eof_set_name}: {described}"
     console.prepared = console.builder.prepare_base_offset(eof_set.set_id, offsets, summary)
+    console.prepared_transmitted = False
     return _result(render.prepared_text(console, console.prepared), console.prepared.describe())
 
 
@@ -296,7 +388,7 @@ def cmd_base_offset(console, words):
 
 def _need_link(console):
     if console.link is None:
-        raise NotReadyError("no topside modem: start the console with --port DEVICE")
+        raise NotReadyError("no topside modem: `port DEVICE` attaches one (or start with --port DEVICE)")
     return console.link
 
 
@@ -308,10 +400,20 @@ REJECTION_HINTS = {
 }
 
 
-def _confirmed(console, prepared: Prepared, vehicle: int, sequence: int) -> bool:
+def _never_heard(link, vehicle: int) -> str | None:
+    """The warning for a vehicle this port has never decoded a message from: a send into silence is most often
+    a wrong --vehicle, a vehicle out of range or asleep, and then the Ack wait only tells so a minute later."""
+    if link.heard_from(vehicle) is not None:
+        return None
+    return (f"vehicle {vehicle} has never been heard on {link.url} (no VehicleStatus or Ack decoded since the port"
+            f" opened): it may be out of range or asleep, or not modem {vehicle} (--vehicle)")
+
+
+def _confirmed(console, prepared: Prepared, vehicle: int, sequence: int, warning: str | None = None) -> bool:
     question = (f"{prepared.name} ({prepared.summary}): {prepared.size_bytes} bytes, rate {RATE},"
-                f" {'signed' if prepared.authenticated else 'UNSIGNED'}.\nSend it to vehicle {vehicle} as sequence {sequence}?")
-    if console.ui.confirm(question):
+                f" {'signed' if prepared.authenticated else 'UNSIGNED'}.\nSend it to vehicle {vehicle} as sequence {sequence}"
+                f"{' although it was never heard' if warning else ''}?")
+    if console.ui.confirm(question, warning=warning):
         return True
     if not console.ui.interactive:
         raise ConsoleError("not sent: script mode sends only with --yes")
@@ -346,12 +448,17 @@ def cmd_send(console, words):
     status = link.status_of(vehicle)
     if status is not None:  # a lost or older state file: move ahead of what the vehicle applied
         console.sequences.observe_vehicle(status.values["last_sequence"])
-    if not _confirmed(console, prepared, vehicle, console.sequences.next_sequence):
+    if not _confirmed(console, prepared, vehicle, console.sequences.next_sequence, _never_heard(link, vehicle)):
         return _result("not sent", {"sent": False, "message": prepared.name})
     sequence = console.sequences.allocate()  # persisted before the frame exists: a number is never reused
     frame = console.builder.finalize(prepared, sequence, link.now_s())  # the modem's clock, as the vehicle's
     since = link.mark()
-    attempts = link.transmit(vehicle, frame, retries=console.options.retries)
+    try:
+        attempts = link.transmit(vehicle, frame, retries=console.options.retries)
+    except LinkError as exc:  # it may have gone on the air all the same: then `quit` must not call it unsent
+        console.prepared_transmitted = console.prepared_transmitted or exc.maybe_sent
+        raise
+    console.prepared_transmitted = True
     console.ui.notice(f"sent as sequence {sequence} (attempt {attempts}); waiting up to"
                       f" {console.options.ack_timeout_s:g} s for the Ack (Ctrl-C stops waiting)")
     ack = _await_ack(console, link, prepared, vehicle, sequence, since)
@@ -388,7 +495,36 @@ def cmd_link(console, words):
     return _result(render.link_text(record), record)
 
 
+def cmd_port(console, words):
+    """Attach the topside modem without leaving the console: an operator who plugs the modem in after an hour of
+    casts and rankings must not have to quit and lose them."""
+    if len(words) != 1:
+        raise UsageError("usage: port DEVICE (a serial device such as /dev/ttyUSB0, or a pyserial URL)")
+    previous = console.link.url if console.link is not None else None
+    try:
+        console.attach(words[0])
+    except ConsoleError as exc:
+        still = f"; still attached to {console.link.url}" if console.link is not None else ""
+        raise LinkError(f"port {words[0]} not attached: {exc}{still}") from None
+    record = console.link.describe()
+    record["next_sequence"] = console.sequences.next_sequence
+    record["replaced"] = previous
+    kept = "; the cast, the ranking and any prepared message are kept" if console.cast is not None else ""
+    return _result(render.link_text(record) + kept, record)
+
+
 def cmd_quit(console, words):
+    """Leave; but a prepared message that never went on the air is work the operator may have forgotten: ask
+    first (in a script, refuse unless --yes, and say why)."""
     _no_args(words, "quit")
+    prepared = console.prepared
+    if prepared is not None and not console.prepared_transmitted:
+        question = f"{prepared.name} ({prepared.summary}) is prepared and was never sent.\nQuit and drop it?"
+        if not console.ui.confirm(question):
+            if not console.ui.interactive:
+                raise ConsoleError(f"not quitting: {prepared.name} ({prepared.summary}) is prepared and was never"
+                                   " sent; a script drops it only with --yes (or `send` it first)")
+            return _result(f"not quitting: `send` transmits {prepared.name}; `quit` again asks again",
+                           {"quit": False, "prepared": prepared.name})
     raise Quit()
 
