@@ -438,6 +438,20 @@ def test_lost_state_files_do_not_reopen_old_frames(sets, ids, tmp_path, signer):
     assert restarted.handle_frame(fresh, NOW_S + 120).result == "ACCEPTED"
 
 
+def test_the_first_starts_mark_holds_across_restarts_before_any_command(sets, ids, tmp_path, signer):
+    """A command issued while a restarted daemon was down (after its first start) still counts; one recorded before
+    the first start never does."""
+    directory = tmp_path / "state"
+    make_keeper(sets, directory, ids).set_not_before(NOW_S)
+    restarted = make_keeper(sets, directory, ids)
+    restarted.set_not_before(NOW_S + 300)
+    assert restarted.state.command_time_s == NOW_S and restarted.state.sequence is None
+    old = send(restarted, signer, "EnvironmentUpdate", update(ids[0], 1, time=NOW_S - 10), NOW_S + 310)
+    assert old.result == "STALE_SEQUENCE" and "before this daemon started" in old.reason
+    between = send(restarted, signer, "EnvironmentUpdate", update(ids[0], 2, time=NOW_S + 100), NOW_S + 310)
+    assert between.result == "ACCEPTED", between.reason
+
+
 def test_a_command_outside_the_time_window_is_refused(sets, ids, tmp_path, signer):
     keeper = make_keeper(sets, tmp_path / "state", ids, command_window_s=300.0)
     decision = send(keeper, signer, "EnvironmentUpdate", update(ids[0], 1, time=NOW_S - 3600), NOW_S)

@@ -22,8 +22,9 @@ change the same state, so a command must be newer than the last applied one what
 issue time, or the same second and a later sequence (RFC 1982 on 8 bits). The time decides because the 8-bit
 sequence alone repeats: 128 commands on, an old frame would be "newer" again. The tag binds the full issue time
 (codec/bits/auth.py), so an old frame cannot pass as a new one by re-expanding its time of day. The mark is saved
-with the state; when no mark survives (state files lost, or never written) `not_before_s` (the daemon's start) stands
-in for it, so a recording made before the start is refused. A retransmission of exactly the applied command (same
+with the state. Until a command is accepted, the mark's time is the daemon's first start (`set_not_before`, saved
+too); when no mark survives (the state files lost) the new start stands in for it, so a recording made before it is
+refused. A retransmission of exactly the applied command (same
 sequence, same content) is re-acknowledged ACCEPTED with `changed=False`, because its first Ack may have been lost
 in the water.
 
@@ -40,7 +41,7 @@ import json
 import logging
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
 from pathlib import Path
 from types import MappingProxyType
@@ -509,9 +510,20 @@ class EnvironmentKeeper:
         return float(offset.codec.low), float(offset.codec.high)
 
     def set_not_before(self, utc_s: float) -> None:
-        """The daemon's start in the modem's clock: while no replay mark exists, older commands are refused."""
-        if self.not_before_s is None and math.isfinite(utc_s):
-            self.not_before_s = float(utc_s)
+        """The daemon's start in the modem's clock. While no command has been accepted, it is the replay mark's time
+        (commands issued before it are refused), saved with the state so that it holds across restarts too: a
+        command issued after the first start still counts after a crash, one recorded before it never does."""
+        if not math.isfinite(utc_s) or self.not_before_s is not None:
+            return
+        self.not_before_s = float(utc_s)
+        if self.state.command_time_s is not None or self.state.sequence is not None:
+            return  # a mark survived (or a legacy state with a sequence only): it decides
+        marked = replace(self.state, command_time_s=float(utc_s))
+        try:
+            self.store.save(marked)
+        except OSError as exc:  # the mark still holds in memory; only a restart before the next save loses it
+            log.error("cannot save the replay mark of this start: %s", exc, extra={"event": "state_mark_unsaved"})
+        self.state = marked
 
     # -- commands
 
@@ -658,6 +670,9 @@ class EnvironmentKeeper:
         if mark_s is not None:
             if issued_s > mark_s or (issued_s == mark_s and sequence_is_newer(sequence, mark_sequence)):
                 return
+            if mark_sequence is None:
+                raise _Reject("STALE_SEQUENCE", f"issued at {_utc_text(issued_s)}, before this daemon started"
+                                                f" ({_utc_text(mark_s)}), and no command was accepted since")
             raise _Reject("STALE_SEQUENCE", f"(time {_utc_text(issued_s)}, sequence {sequence}) is not after the last"
                                             f" accepted (time {_utc_text(mark_s)}, sequence {mark_sequence})")
         if self.not_before_s is not None and issued_s < self.not_before_s:
