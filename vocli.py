@@ -658,7 +658,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--host-floor", type=_NON_NEGATIVE, default=0.5, metavar="WALL_S",
                    help="a host answer's deadline (DTO) is at least this many wall seconds (x speed in simulated"
                         " seconds), so that a host a few ms late at a high speed factor still makes it (default 0.5)")
-    p.add_argument("--data", help="ICEX20 data folder (default: $VO_DATA_DIR or ../shared/data/icex20)")
+    p.add_argument("--data", help="ICEX20 data folder (default: $VO_DATA_DIR, else the copy packaged in onboard/data/icex20)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random stream (channel, faults)")
     p.add_argument("--drop-bytes", type=_PROBABILITY, help="fault: probability of dropping each byte to the host")
     p.add_argument("--corrupt-bytes", type=_PROBABILITY, help="fault: probability of corrupting each byte to the host")

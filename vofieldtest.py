@@ -12,9 +12,9 @@ While the record plays, this program feeds each daemon's navigation socket as th
 recorded receive depth (`{"depth_m": ...}` before each reception: it changed between experiments), with
 `--velocity zero` a zero velocity once a simulated second (`sigma_mps` 0.01: the buoys are frozen into the ice and
 drift with it at a few cm/s, which the filter's process noise absorbs), and with `--fixes gps` the buoy's GPS position
-as a fix line `{"t_s", "x_m", "y_m", "sigma_m": 3.0}` at the transmit instant of every recorded event the buoy took
+as a fix line `{"t_s", "x_m", "y_m", "sigma_m": 1.0}` at the transmit instant of every recorded event the buoy took
 part in (its position recorded at that event: the ice moves it by less than a centimetre in the seconds between).
-Either way each daemon starts from the buoy's first GPS position (`[navigation] initial_position`, 3 m), as a
+Either way each daemon starts from the buoy's first GPS position (`[navigation] initial_position`, 1 m), as a
 vehicle's filter starts from its surface fix before the dive; with `--fixes none` nothing but acoustics follows.
 
 It then scores each daemon's ranges (`vo log export --kind range`) against the record's GPS ranges, per buoy and per
@@ -49,7 +49,9 @@ EVENTS_FILE = "modem_events.csv"
 BUOYS = ("north", "south", "east", "west")
 PROFILES = {"weighted": (-6.112, 15.368, -1.441, 2.219, 0.138, -0.322, -1.994), "baseline": (0.0,) * 7}
 MAX_OWTT_S = 4.0  # the published analysis discards bottom bounces above 4 s
-FIX_SIGMA_M = 3.0
+# A buoy's GPS fix, 1-sigma per axis: its positions scatter 0.36 m east and 0.60 m north about a two-hour smooth of
+# its own track in the record (the camp's hydrohole GPS: 1.4 / 2.1 m); 1 m covers the buoys with a margin.
+FIX_SIGMA_M = 1.0
 VELOCITY_SIGMA_MPS = 0.01
 MATCH_S = 0.05  # a daemon's range belongs to the recorded reception whose time is this close to its TOA
 REPLAY_LEAD_S = 30.0  # simulated seconds between the clock's start and the first reception: the daemons' handshake

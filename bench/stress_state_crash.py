@@ -110,7 +110,7 @@ def main() -> int:
     parser.add_argument("--kills", type=int, default=100)
     parser.add_argument("--max-delay", type=float, default=0.4, help="kill after U(0, this) s of applying")
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--data", default=str(ROOT.parent / "shared" / "data" / "icex20"))
+    parser.add_argument("--data", default=str(ROOT / "onboard" / "data" / "icex20"), help="the ICEX20 data folder")
     args = parser.parse_args()
     if args.child:
         child(Path(args.child[0]), Path(args.child[1]), args.seed)

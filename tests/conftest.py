@@ -24,3 +24,17 @@ from hypothesis import settings  # noqa: E402
 
 settings.register_profile("seeded", derandomize=True, deadline=None)
 settings.load_profile("seeded")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernels():
+    """Compile every numba kernel into its on-disk cache (or load it from there) before any test runs: a bare `pytest`
+    in a fresh clone, without `vo warmup` first, would otherwise compile them inside a hardware-in-the-loop test's
+    timeout, in that test's process or in the hwsim and daemon processes it starts (they share the disk cache)."""
+    import contextlib
+    import io
+
+    import vocli
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert vocli.main(["warmup"]) == 0

@@ -40,6 +40,6 @@ def test_feed_lines_give_depths_before_receptions_and_fixes_at_each_event():
     tx_s = 1583858326.0
     lines = vofieldtest.feed_lines("north", rows, plan, tx_s - 30, tx_s + 30)
     assert [(t, json.loads(text)) for t, text in lines] == [
-        (tx_s - 0.5, {"depth_m": 30.0}), (tx_s, {"t_s": tx_s, "x_m": 473.352, "y_m": 1405.158, "sigma_m": 3.0})]
+        (tx_s - 0.5, {"depth_m": 30.0}), (tx_s, {"t_s": tx_s, "x_m": 473.352, "y_m": 1405.158, "sigma_m": 1.0})]
     east = vofieldtest.feed_lines("east", rows, plan, tx_s - 30, tx_s + 30)
-    assert [json.loads(text) for _, text in east] == [{"t_s": tx_s, "x_m": 1414.884, "y_m": -526.485, "sigma_m": 3.0}]
+    assert [json.loads(text) for _, text in east] == [{"t_s": tx_s, "x_m": 1414.884, "y_m": -526.485, "sigma_m": 1.0}]

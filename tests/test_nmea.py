@@ -1,4 +1,3 @@
-import re
 from pathlib import Path
 
 import pytest
@@ -11,7 +10,8 @@ from codec.nmea import (
     crc32_checksum, decode_clock_mode, format_sentence, parse, parse_typed, xor_checksum,
 )
 
-DOC = Path(__file__).resolve().parents[2] / "shared" / "docs" / "micromodem-protocol.md"
+# The example sentences of the protocol notes (shared/docs/micromodem-protocol.md), copied into the checkout.
+EXAMPLES = Path(__file__).resolve().parent / "data" / "micromodem_protocol_examples.txt"
 
 
 
@@ -109,14 +109,8 @@ def test_field_errors_name_sentence_and_field():
 
 
 def _doc_examples():
-    text = DOC.read_text()
-    found = set()
-    for match in re.finditer(r"\$[A-Z]{5}[^`|\n]*?\*[0-9A-Fa-f]{2}(?![0-9A-Za-z])", text):
-        example = match.group(0)
-        if "…" in example:
-            continue  # elided in the notes: not a real sentence
-        found.add(example)
-    return sorted(found)
+    lines = EXAMPLES.read_text().splitlines()
+    return sorted(line for line in lines if line.startswith("$"))
 
 
 def test_every_example_in_the_protocol_notes_parses_or_fails_for_its_checksum():

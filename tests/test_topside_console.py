@@ -46,6 +46,13 @@ def test_suggest(text, kind, expected):
         assert expected in candidates
 
 
+def test_suggested_commands_narrow_to_the_typed_prefix():
+    """`suggest` offers every command (prompt_toolkit narrows them to the word typed): what the operator sees for
+    "se" is exactly the commands that start so."""
+    _, candidates = suggest("se", names())
+    assert sorted(c for c in candidates if c.startswith("se")) == ["select-set", "send", "sets"]
+
+
 def test_suggest_offers_nothing_past_the_arguments():
     assert suggest("show 1 sketch ", names()) == ("none", [])
     assert suggest("rank --all ", names()) == ("none", [])
