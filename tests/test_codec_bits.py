@@ -91,7 +91,9 @@ def test_trailing_zero_padding_is_ignored_and_concatenations_split():
 def test_bad_schemas_fail_at_load_naming_file_and_key(text, message):
     with pytest.raises(SchemaError, match=message) as info:
         loads_schema(text, "bad.toml")
-    assert str(info.value).startswith("bad.toml")
+    # The key path names the message (and its field, where the fault is in one), and the text starts file:key.
+    assert info.value.source == "bad.toml" and info.value.key.startswith("message[")
+    assert str(info.value).startswith(f"bad.toml:{info.value.key}: ")
 
 
 def test_project_messages_fit_one_rate0_frame_even_with_authentication():
