@@ -26,6 +26,12 @@ def _cmd_replay(args) -> int:
         if unknown:
             print(f"vo replay: error: unknown {what} {sorted(unknown)}; choose from {', '.join(allowed)}", file=sys.stderr)
             return 2
+    try:
+        modes = replay.modes_of(args.arrivals)
+        compare = _comparisons(args.compare, modes, replay)
+    except ValueError as exc:
+        print(f"vo replay: error: {exc}", file=sys.stderr)
+        return 2
     data = _data_dir(args)
     events = replay.load_events(data)
     if args.limit:
@@ -33,7 +39,7 @@ def _cmd_replay(args) -> int:
     oceans = replay.icex20_oceans(data)
     results = replay.run_replay(
         events, oceans, seeds=args.seeds, profiles=args.profiles, max_owtt_s=args.max_owtt,
-        workers=args.workers, progress=not args.quiet and sys.stderr.isatty() or args.progress, arrivals=args.arrivals,
+        workers=args.workers, progress=not args.quiet and sys.stderr.isatty() or args.progress, arrivals=modes,
     )
     stats = replay.summarize(results)
     if args.csv:
@@ -50,11 +56,28 @@ def _cmd_replay(args) -> int:
     anomaly = replay.format_anomaly(results)
     if anomaly:
         print(anomaly)
+    for a, b in compare:
+        for seed in (s for s in ("insitu", "gps") if s in args.seeds):
+            print(replay.format_comparison(replay.compare_modes(results, a, b, seed, args.bootstrap)))
     if args.csv:
         print(f"per-event results: {args.csv}")
     if args.plot:
         print(f"figure: {args.plot}")
     return 0
+
+
+def _comparisons(text: str | None, modes, replay) -> list[tuple[str, str]]:
+    """`vo replay --compare`: "A,B" compares A against B, "none" nothing; by default the vehicle's arrivals setting
+    against each other one that ran, since the report exists to check the vehicle's choice."""
+    if text == "none":
+        return []
+    if text:
+        pair = tuple(text.split(","))
+        if len(pair) != 2 or pair[0] == pair[1] or not set(pair) <= set(modes):
+            raise ValueError(f"--compare wants two different settings of the replayed {','.join(modes)}, got {text!r}")
+        return [pair]
+    vehicle = replay.vehicle_mode()
+    return [(vehicle, m) for m in modes if vehicle in modes and m != vehicle]
 
 
 def _weights(text: str) -> list[float]:
@@ -70,12 +93,16 @@ def _weights(text: str) -> list[float]:
 
 
 def _cmd_gvel(args) -> int:
+    from dataclasses import replace
+
     from onboard import GroupVelocityConfig, TraceConfig, VirtualOcean
 
     ocean = VirtualOcean.from_file(args.vo, args.weights, args.bottom, args.interpolation)
-    mode = args.arrivals or GroupVelocityConfig().trace.arrivals
     rays = {"num_rays": args.rays} if args.rays else {}
-    trace = TraceConfig.bellhop_compatible(**rays) if mode == "bellhop" else TraceConfig.exact(**rays)
+    # No --arrivals: the vehicle's own settings, whatever GroupVelocityConfig's default is.
+    makers = {"bellhop": TraceConfig.bellhop_compatible, "exact": TraceConfig.exact,
+              "exact1": TraceConfig.exact_first_order}
+    trace = makers[args.arrivals](**rays) if args.arrivals else replace(GroupVelocityConfig().trace, **rays)
     config = GroupVelocityConfig(trace=trace)
     estimates = ocean.group_velocity(args.source_depth, args.receiver_depth, args.seed_range, args.owtt, config)
     print(f"EOF set 0x{ocean.set_id:08x}, profile {ocean.profile_hash}, OWTT {args.owtt:.6f} s,"
@@ -563,8 +590,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("replay", help="run the group velocity estimator over the ICEX20 modem events")
     p.add_argument("--data", help="folder with the ICEX20 files (default: $VO_DATA_DIR or the packaged copy)")
     p.add_argument("--seeds", type=lambda s: tuple(s.split(",")), default=("gps", "insitu"), help="gps,insitu")
-    p.add_argument("--arrivals", default="both", choices=("bellhop", "exact", "both"),
-                   help="arrivals as the published BELLHOP runs formed them, from the exact rays, or both side by side")
+    p.add_argument("--arrivals", default="all",
+                   help="comma-separated arrivals settings, side by side: bellhop (as the published BELLHOP runs),"
+                        " exact (exact rays, second-order beam delays, whole eigenrays), exact1 (exact rays,"
+                        " first-order beam delays, merged within 0.05 rad); both = bellhop,exact; all (the default)")
+    p.add_argument("--compare", default=None,
+                   help="A,B: per-buoy medians and a bootstrap interval of the median difference A - B (default: the"
+                        " vehicle's setting against each other one replayed; none: no comparison)")
+    p.add_argument("--bootstrap", type=int, default=10000, help="resamples of the --compare interval")
     p.add_argument("--profiles", type=lambda s: tuple(s.split(",")), default=("baseline", "weighted", "hycom"))
     p.add_argument("--max-owtt", type=float, default=icex20.MAX_OWTT_S, help="discard events with a longer OWTT (s)")
     p.add_argument("--limit", type=int, default=0, help="only the first N events (quick look)")
@@ -585,8 +618,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--owtt", type=float, required=True, help="measured one-way travel time, s")
     p.add_argument("--bottom", type=float, default=icex20.BOTTOM_DEPTH_M, help="flat bottom depth, m")
     p.add_argument("--interpolation", default="spline", choices=("linear", "pchip", "spline"))
-    p.add_argument("--arrivals", choices=("bellhop", "exact"), default=None,
-                   help="how arrivals are formed (default: the onboard default, GroupVelocityConfig)")
+    p.add_argument("--arrivals", choices=("bellhop", "exact", "exact1"), default=None,
+                   help="how arrivals are formed (as in vo replay; default: the vehicle's, GroupVelocityConfig)")
     p.add_argument("--rays", type=int, default=None, help="rays of the fan (default: 3600, or 3501 BELLHOP beams)")
     p.set_defaults(func=_cmd_gvel)
 

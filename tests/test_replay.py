@@ -5,15 +5,16 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
-from topside.replay import icex20_oceans, load_events, run_replay, summarize
+from topside.replay import icex20_oceans, load_events, modes_of, paired_median_difference, run_replay, summarize
 
 
 @pytest.fixture(scope="module")
 def stats(data_dir):
     events = load_events(data_dir)
-    results = run_replay(events, icex20_oceans(data_dir), workers=os.cpu_count() or 2, arrivals="both")
+    results = run_replay(events, icex20_oceans(data_dir), workers=os.cpu_count() or 2, arrivals="all")
     table = {(r["arrivals"], r["seed"], r["profile"], r["criterion"]): r for r in summarize(results)}
     return table, results
 
@@ -32,16 +33,17 @@ def test_bellhop_arrivals_land_on_the_published_medians(stats):
         assert abs(row["median"] - thesis) <= (0.15 if criterion == "nbc" else 0.3), (profile, criterion)
 
 
-def test_exact_arrivals_meet_the_published_yardstick(stats):
+@pytest.mark.parametrize("mode", ["exact", "exact1"])
+def test_exact_arrivals_meet_the_published_yardstick(stats, mode):
     table, _ = stats
-    assert table[("exact", "gps", "weighted", "nbc")]["median"] <= 2.3
-    assert table[("exact", "gps", "baseline", "nbc")]["median"] <= 2.5
-    assert table[("exact", "gps", "hycom", "nbc")]["median"] <= 5.0
+    assert table[(mode, "gps", "weighted", "nbc")]["median"] <= 2.3
+    assert table[(mode, "gps", "baseline", "nbc")]["median"] <= 2.5
+    assert table[(mode, "gps", "hycom", "nbc")]["median"] <= 5.0
     for profile in ("weighted", "baseline", "hycom"):
-        assert abs(table[("exact", "gps", profile, "mbc")]["median"] - THESIS_GPS[(profile, "mbc")]) <= 1.5, profile
+        assert abs(table[(mode, "gps", profile, "mbc")]["median"] - THESIS_GPS[(profile, "mbc")]) <= 1.5, profile
 
 
-@pytest.mark.parametrize("mode", ["bellhop", "exact"])
+@pytest.mark.parametrize("mode", ["bellhop", "exact", "exact1"])
 def test_insitu_seed_meets_the_published_yardstick(stats, mode):
     table, _ = stats
     assert table[(mode, "insitu", "baseline", "nbc")]["n"] == 243
@@ -50,7 +52,7 @@ def test_insitu_seed_meets_the_published_yardstick(stats, mode):
     assert table[(mode, "insitu", "weighted", "nbc")]["median"] <= 2.6
 
 
-@pytest.mark.parametrize("mode", ["bellhop", "exact"])
+@pytest.mark.parametrize("mode", ["bellhop", "exact", "exact1"])
 def test_the_ten_anomaly_events_are_fixed_by_nbc(stats, mode):
     _, results = stats
     anomaly = [r for r in results if (r.arrivals, r.seed, r.profile, r.tx_node, r.rx_node)
@@ -72,7 +74,7 @@ def test_cli_json_and_csv_on_a_few_events(data_dir, tmp_path):
         capture_output=True, text=True, check=True,
     )
     rows = json.loads(completed.stdout)
-    keys = {"arrivals", "seed", "profile", "criterion", "n", "min", "p25", "median", "p75", "max", "mean", "std"}
+    keys = {"arrivals", "seed", "profile", "criterion", "n", "min", "p25", "median", "p75", "p90", "max", "mean", "std"}
     assert rows and all(set(r) == keys for r in rows)
     assert {r["seed"] for r in rows} <= {"gps", "insitu"}
     lines = out_csv.read_text().splitlines()
@@ -80,11 +82,11 @@ def test_cli_json_and_csv_on_a_few_events(data_dir, tmp_path):
     assert lines[0].endswith(",arrivals")
     seeds = [line.split(",")[1] for line in lines[1:]]
     insitu_events = sum(1 for e in load_events(data_dir)[:5] if e.insitu_range_m is not None)
-    # Both arrivals modes by default, side by side: each estimate twice.
-    assert seeds.count("gps") == 5 * 3 * 2 * 2
-    assert seeds.count("insitu") == 2 * insitu_events * 2
-    assert {line.rsplit(",", 1)[1] for line in lines[1:]} == {"bellhop", "exact"}
-    assert {r["arrivals"] for r in rows} == {"bellhop", "exact"}
+    # Every arrivals setting by default, side by side: each estimate three times.
+    assert seeds.count("gps") == 5 * 3 * 2 * 3
+    assert seeds.count("insitu") == 2 * insitu_events * 3
+    assert {line.rsplit(",", 1)[1] for line in lines[1:]} == {"bellhop", "exact", "exact1"}
+    assert {r["arrivals"] for r in rows} == {"bellhop", "exact", "exact1"}
 
 
 def test_onboard_commands_do_not_import_topside_or_plotting(tmp_path, data_dir):
@@ -96,6 +98,36 @@ def test_onboard_commands_do_not_import_topside_or_plotting(tmp_path, data_dir):
         "assert not bad, bad\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+
+
+def test_paired_bootstrap_interval_covers_a_known_shift():
+    rng = np.random.default_rng(1)
+    b = rng.normal(0.0, 2.0, 800)
+    a = 0.5 * b  # every |error| halved: the medians differ by half of median |b|
+    d = paired_median_difference(a, b, resamples=2000)
+    assert d["n"] == 800 and d["low_m"] <= d["difference_m"] <= d["high_m"] < 0.0
+    assert d["difference_m"] == pytest.approx(-0.5 * np.median(np.abs(b)))
+    assert d["a_better_fraction"] == 1.0
+    # Reproducible: the same seed gives the same interval.
+    assert paired_median_difference(a, b, resamples=2000) == d
+
+
+def test_arrivals_names_and_comparisons_on_the_command_line(data_dir):
+    assert modes_of("both") == ("bellhop", "exact")
+    assert modes_of("exact1,exact") == ("exact", "exact1")
+    assert modes_of(["all"]) == ("bellhop", "exact", "exact1")
+    with pytest.raises(ValueError, match="arrivals must be among"):
+        modes_of("exact2")
+    completed = subprocess.run(
+        [sys.executable, "-m", "vocli", "replay", "--limit", "8", "--quiet", "--arrivals", "exact,exact1",
+         "--compare", "exact1,exact", "--bootstrap", "200", "--data", str(data_dir)],
+        capture_output=True, text=True, check=True)
+    assert "exact1 against exact, insitu seed" in completed.stdout
+    assert "exact1 against exact, gps seed" in completed.stdout
+    assert "NBC per receiving buoy" in completed.stdout
+    refused = subprocess.run([sys.executable, "-m", "vocli", "replay", "--limit", "1", "--arrivals", "exact",
+                              "--compare", "exact1,exact"], capture_output=True, text=True)
+    assert refused.returncode == 2 and "--compare wants two different settings" in refused.stderr
 
 
 def test_cli_refuses_unknown_seeds_and_profiles(data_dir):

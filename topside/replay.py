@@ -10,9 +10,15 @@ Profiles: ``baseline`` (EOF-set mean), ``weighted`` (the field weights), ``hycom
 `VirtualOcean`. Events with OWTT above `max_owtt_s` (4 s: bottom bounces) are discarded. Range error = estimated
 range - GPS range; the tables summarise its absolute value in metres.
 
-Arrivals (``arrivals``): ``bellhop`` forms them as the published BELLHOP runs did (`TraceConfig.bellhop_compatible`;
-each ray stepped once per profile and source depth for a batch of events), ``exact`` with the exact rays of the
-tracer's default (cached ray tables), ``both`` runs the two and reports them side by side.
+Arrivals (``arrivals``, a comma-separated list of settings, reported side by side): ``bellhop`` forms them as the
+published BELLHOP runs did (`TraceConfig.bellhop_compatible`; each ray stepped once per profile and source depth for
+a batch of events), ``exact`` with the exact rays of the tracer's default (`TraceConfig.exact`: second-order beam
+delays, whole eigenrays; cached ray tables), ``exact1`` with the same rays but first-order beam delays and merging
+within 0.05 rad (`TraceConfig.exact_first_order`). ``both`` is ``bellhop,exact`` (the comparison with BELLHOP),
+``all`` all three.
+
+`compare_modes` checks a choice between two settings against the subsets it could hide in: the medians per
+profile and receiving buoy, and a paired bootstrap interval of the difference of the median |error|.
 """
 
 from __future__ import annotations
@@ -31,12 +37,17 @@ from onboard import (CRITERIA, GroupVelocityConfig, ModemEvent, TraceConfig, Vir
                      icex20, read_modem_events, read_profile_csv, receiver_grid, trace_arrivals_batch)
 
 PROFILES = ("baseline", "weighted", "hycom")
-ARRIVAL_MODES = ("bellhop", "exact")
-ARRIVAL_CHOICES = ARRIVAL_MODES + ("both",)
+# How each arrivals setting is made (`mode_config`); the order is the order of the report's columns.
+ARRIVAL_SETTINGS = {"bellhop": TraceConfig.bellhop_compatible, "exact": TraceConfig.exact,
+                    "exact1": TraceConfig.exact_first_order}
+ARRIVAL_MODES = tuple(ARRIVAL_SETTINGS)
+# Names for several settings at once: "both" keeps its meaning from before exact1 existed (BELLHOP against exact).
+ARRIVAL_GROUPS = {"both": ("bellhop", "exact"), "all": ARRIVAL_MODES}
+ARRIVAL_CHOICES = ARRIVAL_MODES + tuple(ARRIVAL_GROUPS)
 # Runs per batch of the bellhop mode: each batch steps the fan once; the bound keeps the arrivals held in memory small.
 _BATCH = 160
 SEEDS = ("gps", "insitu")
-STAT_COLUMNS = ("n", "min", "p25", "median", "p75", "max", "mean", "std")
+STAT_COLUMNS = ("n", "min", "p25", "median", "p75", "p90", "max", "mean", "std")
 # The South (30 m) -> North (30 m) events where the field method failed by 1491 m (thesis section 5.7).
 ANOMALY_LINK = ("South", 30.0, "North", 30.0)
 
@@ -62,20 +73,30 @@ class ReplayResult:
     rx_node: str
     tx_depth_m: float
     rx_depth_m: float
-    arrivals: str = "bellhop"  # "bellhop" or "exact": how the arrivals were formed
+    arrivals: str = "bellhop"  # the arrivals setting, a key of ARRIVAL_SETTINGS
 
 
 def mode_config(arrivals: str, config: GroupVelocityConfig = GroupVelocityConfig()) -> GroupVelocityConfig:
-    """`config`'s receiver grid and bounce classes with the arrivals of `arrivals` ("bellhop" or "exact")."""
-    trace = TraceConfig.bellhop_compatible() if arrivals == "bellhop" else TraceConfig.exact()
+    """`config`'s receiver grid and bounce classes with the arrivals setting `arrivals` (ARRIVAL_SETTINGS)."""
+    trace = ARRIVAL_SETTINGS[arrivals]()
     return GroupVelocityConfig(config.grid_ranges, config.grid_depths, config.grid_width_m, config.grid_height_m,
                                config.max_bounces, trace)
 
 
-def modes_of(arrivals: str) -> tuple[str, ...]:
-    if arrivals not in ARRIVAL_CHOICES:
-        raise ValueError(f"arrivals must be one of {ARRIVAL_CHOICES}, got {arrivals!r}")
-    return ARRIVAL_MODES if arrivals == "both" else (arrivals,)
+def vehicle_mode(config: GroupVelocityConfig = GroupVelocityConfig()) -> str | None:
+    """The setting of ARRIVAL_SETTINGS that `config` (by default the vehicle's) traces with, None if none is."""
+    return next((mode for mode, make in ARRIVAL_SETTINGS.items() if make() == config.trace), None)
+
+
+def modes_of(arrivals) -> tuple[str, ...]:
+    """The settings named by `arrivals`: a comma-separated string or a sequence of ARRIVAL_CHOICES, each once, in
+    the report's order."""
+    names = arrivals.split(",") if isinstance(arrivals, str) else list(arrivals)
+    unknown = [n for n in names if n not in ARRIVAL_CHOICES]
+    if unknown or not names:
+        raise ValueError(f"arrivals must be among {', '.join(ARRIVAL_CHOICES)} (comma-separated), got {arrivals!r}")
+    wanted = {m for n in names for m in ARRIVAL_GROUPS.get(n, (n,))}
+    return tuple(m for m in ARRIVAL_MODES if m in wanted)
 
 
 def icex20_oceans(data_dir: Path) -> dict[str, VirtualOcean]:
@@ -112,17 +133,17 @@ def _results(run, estimates, mode: str) -> list[ReplayResult]:
     ]
 
 
-def _exact_batch(runs, oceans, config) -> list[list[ReplayResult]]:
+def _exact_batch(runs, oceans, config, mode: str) -> list[list[ReplayResult]]:
     """One run at a time against the cached ray table of its profile and source depth."""
     out = []
     for run in runs:
         event, _, profile, q_hat = run
         estimates = oceans[profile].group_velocity(event.tx_depth_m, event.rx_depth_m, q_hat, event.owtt_s, config)
-        out.append(_results(run, estimates, "exact"))
+        out.append(_results(run, estimates, mode))
     return out
 
 
-def _bellhop_batch(runs, oceans, config) -> list[list[ReplayResult]]:
+def _bellhop_batch(runs, oceans, config, mode: str = "bellhop") -> list[list[ReplayResult]]:
     """Runs of one profile and source depth: BELLHOP's beams stepped once for all their receiver grids."""
     event0, _, profile, _ = runs[0]
     ocean = oceans[profile]
@@ -133,7 +154,7 @@ def _bellhop_batch(runs, oceans, config) -> list[list[ReplayResult]]:
         event, _, _, q_hat = run
         estimates = estimate_group_velocity(ocean.medium, event.tx_depth_m, event.rx_depth_m, q_hat, event.owtt_s,
                                             config, arrival)
-        out.append(_results(run, estimates, "bellhop"))
+        out.append(_results(run, estimates, mode))
     return out
 
 
@@ -166,10 +187,11 @@ def run_replay(
     config: GroupVelocityConfig = GroupVelocityConfig(),
     workers: int = 1,
     progress: bool = False,
-    arrivals: str = "bellhop",
+    arrivals="bellhop",
 ) -> list[ReplayResult]:
-    """Estimates for every planned (event, seed, profile), both criteria, in event order, for each arrivals mode
-    of `arrivals` ("bellhop", "exact" or "both"); `config` gives the receiver grid and bounce classes."""
+    """Estimates for every planned (event, seed, profile), both criteria, in event order, for each arrivals setting
+    named by `arrivals` (`modes_of`: "bellhop", "exact,exact1", "both", ...); `config` gives the receiver grid and
+    bounce classes."""
     runs = plan_runs(events, seeds, profiles, max_owtt_s)
     modes = modes_of(arrivals)
     # Jobs of one (profile, source depth): a ray table or one pass of BELLHOP's fan serves a whole job, and the
@@ -177,7 +199,7 @@ def run_replay(
     order = sorted(range(len(runs)), key=lambda i: (runs[i][2], runs[i][0].tx_depth_m, runs[i][3]))
     jobs = []
     for mode in modes:
-        size = _BATCH if mode == "bellhop" else 1
+        size = _BATCH if _steps_beams(mode) else 1
         group: list[int] = []
         for i in order:
             if group and (len(group) == size or _source(runs[group[0]]) != _source(runs[i])):
@@ -192,8 +214,8 @@ def run_replay(
 
     def work(job):
         mode, group = job
-        evaluate = _bellhop_batch if mode == "bellhop" else _exact_batch
-        return job, evaluate([runs[i] for i in group], oceans, configs[mode])
+        evaluate = _bellhop_batch if _steps_beams(mode) else _exact_batch
+        return job, evaluate([runs[i] for i in group], oceans, configs[mode], mode)
 
     # The numba kernels release the GIL, so threads share the ray work without copying tables.
     done = 0
@@ -204,6 +226,11 @@ def run_replay(
             done += len(group)
             meter.update(done)
     return [result for i in range(len(runs)) for mode in modes for result in batches[(mode, i)]]
+
+
+def _steps_beams(mode: str) -> bool:
+    """BELLHOP's arrivals have no ray table: their fan is stepped once for a batch of receiver grids instead."""
+    return ARRIVAL_SETTINGS[mode]().arrivals == "bellhop"
 
 
 def _source(run) -> tuple[str, float]:
@@ -220,6 +247,7 @@ def abs_error_stats(errors_m) -> dict:
         "p25": float(np.percentile(e, 25)),
         "median": float(np.median(e)),
         "p75": float(np.percentile(e, 75)),
+        "p90": float(np.percentile(e, 90)),
         "max": float(e.max()),
         "mean": float(e.mean()),
         "std": float(e.std(ddof=1)) if e.size > 1 else 0.0,
@@ -259,16 +287,24 @@ _TITLES = {
     "insitu": "In situ seed (q_hat = real-time range, profile the vehicle ran; cf. thesis Tables 5.1-5.2)",
     "gps": "GPS seed (q_hat = GPS range; cf. thesis Table 5.3)",
 }
-_MODE_TITLES = {"bellhop": "BELLHOP arrivals (as the published runs)", "exact": "exact-ray arrivals"}
+_MODE_TITLES = {"bellhop": "BELLHOP arrivals (as the published runs)",
+                "exact": "exact-ray arrivals (second-order beam delays, whole eigenrays)",
+                "exact1": "exact-ray arrivals (first-order beam delays, merged within 0.05 rad)"}
 # The thesis' NBC medians: GPS seed (Table 5.3) and in situ seed (Table 5.2), m.
 THESIS_NBC_MEDIAN_M = {("gps", "baseline"): 2.27, ("gps", "weighted"): 2.12, ("gps", "hycom"): 4.61,
                        ("insitu", "baseline"): 1.58, ("insitu", "weighted"): 2.42}
 
 
+def _modes_present(items, key=lambda r: r.get("arrivals")) -> list[str]:
+    present = {key(r) for r in items}
+    return [m for m in ARRIVAL_MODES if m in present]
+
+
 def format_tables(stats: list[dict], reference: list[dict] = ()) -> str:
-    """The thesis-style tables, one set per arrivals mode present, then (with both modes) the medians side by side."""
+    """The thesis-style tables, one set per arrivals setting present, then (with several) the medians and p90s side
+    by side, the vehicle's setting marked."""
     lines = []
-    modes = [m for m in ARRIVAL_MODES if any(r.get("arrivals") == m for r in stats)]
+    modes = _modes_present(stats)
     for mode in modes:
         for seed in ("insitu", "gps"):
             rows = [r for r in list(reference) + [r for r in stats if r.get("arrivals") == mode] if r["seed"] == seed]
@@ -281,8 +317,12 @@ def format_tables(stats: list[dict], reference: list[dict] = ()) -> str:
                 lines.append(f"{r['profile']:<9} {r['criterion']:<10}" + cells)
             lines.append("")
     if len(modes) > 1:
-        lines.append("Median |range error| (m) side by side: BELLHOP arrivals, exact-ray arrivals, the thesis")
-        lines.append(f"{'seed':<7} {'profile':<9} {'criterion':<10}{'bellhop':>9}{'exact':>9}{'thesis':>9}")
+        vehicle = vehicle_mode()
+        names = [m + ("*" if m == vehicle else "") for m in modes]
+        lines.append("|range error| (m) side by side, median and p90 per arrivals setting, and the thesis' NBC median"
+                     + (" (* the vehicle's setting, GroupVelocityConfig())" if vehicle in modes else ""))
+        lines.append(f"{'seed':<7} {'profile':<9} {'criterion':<10}" + "".join(f"{n:>9}" for n in names)
+                     + "".join(f"{n + ' p90':>13}" for n in names) + f"{'thesis':>9}")
         by_key = {(r["arrivals"], r["seed"], r["profile"], r["criterion"]): r for r in stats}
         for seed in ("insitu", "gps"):
             for profile in PROFILES:
@@ -292,15 +332,100 @@ def format_tables(stats: list[dict], reference: list[dict] = ()) -> str:
                         continue
                     thesis = THESIS_NBC_MEDIAN_M.get((seed, profile)) if criterion == "nbc" else None
                     medians = "".join(f"{c['median']:>9.2f}" for c in cells)
-                    lines.append(f"{seed:<7} {profile:<9} {criterion:<10}{medians}"
+                    tails = "".join(f"{c['p90']:>13.2f}" for c in cells)
+                    lines.append(f"{seed:<7} {profile:<9} {criterion:<10}{medians}{tails}"
                                  + (f"{thesis:>9.2f}" if thesis else ""))
         lines.append("")
     return "\n".join(lines)
 
 
+def _abs_errors_by_event(results, mode: str, seed: str, criterion: str) -> dict[tuple[int, str], ReplayResult]:
+    return {(r.event, r.profile): r for r in results
+            if (r.arrivals, r.seed, r.criterion) == (mode, seed, criterion)}
+
+
+def paired_median_difference(a_m, b_m, resamples: int = 10000, seed: int = 20200310) -> dict:
+    """median|a| - median|b| over paired errors (one event each), with a percentile bootstrap 95 % interval.
+
+    The events are resampled as pairs, so what the interval measures is how much the difference of the medians
+    would move on another draw of events like these, with each event's own difficulty shared by both settings.
+    A fixed `seed` makes the interval reproducible from run to run."""
+    a = np.abs(np.asarray(a_m, dtype=np.float64))
+    b = np.abs(np.asarray(b_m, dtype=np.float64))
+    if a.shape != b.shape:
+        raise ValueError(f"paired errors differ in length: {a.size} and {b.size}")
+    if a.size == 0:
+        return {"n": 0, "difference_m": float("nan"), "low_m": float("nan"), "high_m": float("nan"),
+                "a_better_fraction": float("nan")}
+    rng = np.random.default_rng(seed)
+    draws = []
+    for start in range(0, resamples, 1000):  # chunks bound the memory to 1000 x n indices
+        index = rng.integers(0, a.size, size=(min(1000, resamples - start), a.size))
+        draws.append(np.median(a[index], axis=1) - np.median(b[index], axis=1))
+    draws = np.concatenate(draws)
+    return {"n": int(a.size), "difference_m": float(np.median(a) - np.median(b)),
+            "low_m": float(np.percentile(draws, 2.5)), "high_m": float(np.percentile(draws, 97.5)),
+            # how often the bootstrap says a's median is the lower one: a one-line answer to "is it a fluke?"
+            "a_better_fraction": float(np.mean(draws < 0.0))}
+
+
+def compare_modes(results: list[ReplayResult], a: str, b: str, seed: str = "insitu", resamples: int = 10000) -> dict:
+    """Is setting `a` better than `b` (lower median |error|) everywhere, or only on some subset? For the seed
+    `seed`, per criterion: the paired bootstrap of the median difference a - b (`paired_median_difference`) over
+    all events and per profile, and both settings' medians per profile and receiving buoy, with a's median lower
+    in how many of those cells. Events only one setting has (none, when both ran on the same plan) are left out."""
+    out: dict = {"a": a, "b": b, "seed": seed, "criteria": {}}
+    for criterion in CRITERIA:
+        ra = _abs_errors_by_event(results, a, seed, criterion)
+        rb = _abs_errors_by_event(results, b, seed, criterion)
+        keys = sorted(ra.keys() & rb.keys())
+        if not keys:
+            continue
+        profiles = [p for p in PROFILES if any(k[1] == p for k in keys)]
+        overall = paired_median_difference([ra[k].error_m for k in keys], [rb[k].error_m for k in keys], resamples)
+        per_profile = {}
+        for profile in profiles:
+            mine = [k for k in keys if k[1] == profile]
+            per_profile[profile] = paired_median_difference([ra[k].error_m for k in mine],
+                                                            [rb[k].error_m for k in mine], resamples)
+        cells = []
+        for profile in profiles:
+            for rx in sorted({ra[k].rx_node for k in keys if k[1] == profile}):
+                mine = [k for k in keys if k[1] == profile and ra[k].rx_node == rx]
+                cells.append({"profile": profile, "rx_node": rx, "n": len(mine),
+                              "median_a_m": float(np.median([abs(ra[k].error_m) for k in mine])),
+                              "median_b_m": float(np.median([abs(rb[k].error_m) for k in mine])),
+                              "p90_a_m": float(np.percentile([abs(ra[k].error_m) for k in mine], 90)),
+                              "p90_b_m": float(np.percentile([abs(rb[k].error_m) for k in mine], 90))})
+        out["criteria"][criterion] = {"all": overall, "profiles": per_profile, "buoys": cells,
+                                      "a_lower_cells": sum(c["median_a_m"] < c["median_b_m"] for c in cells),
+                                      "cells": len(cells)}
+    return out
+
+
+def format_comparison(comparison: dict) -> str:
+    """`compare_modes` as text: the bootstrap intervals, then the medians per profile and receiving buoy."""
+    a, b, seed = comparison["a"], comparison["b"], comparison["seed"]
+    lines = [f"{a} against {b}, {seed} seed: median |error| difference {a} - {b} (m), paired bootstrap 95 % interval"]
+    for criterion, c in comparison["criteria"].items():
+        for name, d in [("all", c["all"])] + list(c["profiles"].items()):
+            lines.append(f"  {criterion:<4} {name:<9} n {d['n']:>5d}: {d['difference_m']:+7.2f} m"
+                         f" [{d['low_m']:+.2f}, {d['high_m']:+.2f}], {a} lower in {100 * d['a_better_fraction']:.0f} %"
+                         " of resamples")
+    for criterion, c in comparison["criteria"].items():
+        lines.append(f"  {criterion.upper()} per receiving buoy (median / p90 |error|, m): {a} lower in"
+                     f" {c['a_lower_cells']} of {c['cells']}")
+        lines.append(f"    {'profile':<9} {'rx':<6} {'n':>5} {a + ' med':>11} {b + ' med':>11}"
+                     f" {a + ' p90':>11} {b + ' p90':>11}")
+        for cell in c["buoys"]:
+            lines.append(f"    {cell['profile']:<9} {cell['rx_node']:<6} {cell['n']:>5d} {cell['median_a_m']:>11.2f}"
+                         f" {cell['median_b_m']:>11.2f} {cell['p90_a_m']:>11.2f} {cell['p90_b_m']:>11.2f}")
+    return "\n".join(lines) + "\n"
+
+
 def format_anomaly(results: list[ReplayResult]) -> str:
     """The South (30 m) -> North (30 m) events, one block per arrivals mode present."""
-    blocks = [_format_anomaly(results, mode) for mode in ARRIVAL_MODES]
+    blocks = [_format_anomaly(results, mode) for mode in _modes_present(results, key=lambda r: r.arrivals)]
     return "\n".join(b for b in blocks if b)
 
 
@@ -358,6 +483,8 @@ def load_events(data_dir: Path) -> list[ModemEvent]:
 
 
 __all__ = [
-    "ReplayResult", "ARRIVAL_MODES", "ARRIVAL_CHOICES", "mode_config", "icex20_oceans", "plan_runs", "run_replay", "summarize", "recorded_insitu_stats",
-    "format_tables", "format_anomaly", "write_csv", "stats_json", "load_events", "abs_error_stats",
+    "ReplayResult", "ARRIVAL_MODES", "ARRIVAL_CHOICES", "ARRIVAL_SETTINGS", "ARRIVAL_GROUPS", "mode_config",
+    "modes_of", "vehicle_mode", "icex20_oceans", "plan_runs", "run_replay", "summarize", "recorded_insitu_stats",
+    "format_tables", "format_anomaly", "compare_modes", "format_comparison", "paired_median_difference", "write_csv",
+    "stats_json", "load_events", "abs_error_stats",
 ]

@@ -119,6 +119,15 @@ class TraceConfig:
         return cls(**({"arrivals": "exact"} | overrides))
 
     @classmethod
+    def exact_first_order(cls, **overrides) -> "TraceConfig":
+        """The exact rays with BELLHOP's beam-level simplifications: first-order beam delays (the ray's time plus
+        the wavefront slope, no curvature) and arrivals merged only within 0.05 rad of phase (BELLHOP's PhaseTol),
+        not whole eigenrays. These were the vehicle's settings before the exact() mode existed; they are kept by
+        name so that both can be replayed on the field record (`vo replay --arrivals exact,exact1`) and the
+        vehicle's choice made on that evidence (README, "Two ways to form arrivals")."""
+        return cls(**({"arrivals": "exact", "beam_delay_order": 1, "merge_phase_tolerance_rad": 0.05} | overrides))
+
+    @classmethod
     def bellhop_compatible(cls, **overrides) -> "TraceConfig":
         """Arrivals as BELLHOP forms them in the published runs ('AB' geometric Gaussian beams, 'NVWT', 3501 beams
         over the fan, 10 m steps): rays and the dynamic ray equations (p, q) stepped through the profile's
