@@ -372,8 +372,10 @@ def paired_median_difference(a_m, b_m, resamples: int = 10000, seed: int = 20200
 def compare_modes(results: list[ReplayResult], a: str, b: str, seed: str = "insitu", resamples: int = 10000) -> dict:
     """Is setting `a` better than `b` (lower median |error|) everywhere, or only on some subset? For the seed
     `seed`, per criterion: the paired bootstrap of the median difference a - b (`paired_median_difference`) over
-    all events and per profile, and both settings' medians per profile and receiving buoy, with a's median lower
-    in how many of those cells. Events only one setting has (none, when both ran on the same plan) are left out."""
+    all events, per profile and with each receiving or transmitting buoy left out; both settings' medians per
+    profile and receiving buoy, with a's median lower in how many of those cells; the events each wins; and the
+    links on which the two choose different bounce classes. Events only one setting has (none, when both ran on
+    the same plan) are left out."""
     out: dict = {"a": a, "b": b, "seed": seed, "criteria": {}}
     for criterion in CRITERIA:
         ra = _abs_errors_by_event(results, a, seed, criterion)
@@ -397,9 +399,33 @@ def compare_modes(results: list[ReplayResult], a: str, b: str, seed: str = "insi
                               "median_b_m": float(np.median([abs(rb[k].error_m) for k in mine])),
                               "p90_a_m": float(np.percentile([abs(ra[k].error_m) for k in mine], 90)),
                               "p90_b_m": float(np.percentile([abs(rb[k].error_m) for k in mine], 90))})
+        # Leave one buoy out: a difference that one receiver's or one transmitter's events carry vanishes here.
+        without = {}
+        for role, node_of in (("rx", lambda r: r.rx_node), ("tx", lambda r: r.tx_node)):
+            nodes = sorted({node_of(ra[k]) for k in keys})
+            for node in nodes if len(nodes) > 1 else ():
+                rest = [k for k in keys if node_of(ra[k]) != node]
+                without[f"{role} {node}"] = paired_median_difference([ra[k].error_m for k in rest],
+                                                                     [rb[k].error_m for k in rest], resamples)
+        # Links where the settings pick different bounce classes for a tenth of the events or more: there a whole
+        # class spacing (6-16 m) moves between them, not the centimetres of a beam-delay term.
+        links = []
+        by_link: dict[tuple, list] = {}
+        for k in keys:
+            r = ra[k]
+            by_link.setdefault((k[1], r.tx_node, r.tx_depth_m, r.rx_node, r.rx_depth_m), []).append(k)
+        for (profile, tx, tx_depth, rx, rx_depth), mine in sorted(by_link.items()):
+            changed = sum(ra[k].bounces != rb[k].bounces for k in mine)
+            if changed >= 0.1 * len(mine):
+                links.append({"profile": profile, "link": f"{tx} {tx_depth:g} m -> {rx} {rx_depth:g} m",
+                              "n": len(mine), "class_changed": changed,
+                              "median_a_m": float(np.median([abs(ra[k].error_m) for k in mine])),
+                              "median_b_m": float(np.median([abs(rb[k].error_m) for k in mine]))})
         out["criteria"][criterion] = {"all": overall, "profiles": per_profile, "buoys": cells,
                                       "a_lower_cells": sum(c["median_a_m"] < c["median_b_m"] for c in cells),
-                                      "cells": len(cells)}
+                                      "cells": len(cells), "without": without, "class_links": links,
+                                      "a_lower_events": sum(abs(ra[k].error_m) < abs(rb[k].error_m) for k in keys),
+                                      "b_lower_events": sum(abs(ra[k].error_m) > abs(rb[k].error_m) for k in keys)}
     return out
 
 
@@ -412,6 +438,18 @@ def format_comparison(comparison: dict) -> str:
             lines.append(f"  {criterion:<4} {name:<9} n {d['n']:>5d}: {d['difference_m']:+7.2f} m"
                          f" [{d['low_m']:+.2f}, {d['high_m']:+.2f}], {a} lower in {100 * d['a_better_fraction']:.0f} %"
                          " of resamples")
+    for criterion, c in comparison["criteria"].items():
+        lines.append(f"  {criterion.upper()} per event: {a} lower on {c['a_lower_events']}, {b} lower on"
+                     f" {c['b_lower_events']} of {c['all']['n']}; with one buoy's events left out:")
+        for name, d in c["without"].items():
+            lines.append(f"    without {name:<9} n {d['n']:>5d}: {d['difference_m']:+7.2f} m"
+                         f" [{d['low_m']:+.2f}, {d['high_m']:+.2f}]")
+        if c["class_links"]:
+            lines.append(f"    links where the chosen bounce class differs on >= 10 % of the events (median |error|,"
+                         f" m: {a} / {b}):")
+        for link in c["class_links"]:
+            lines.append(f"    {link['profile']:<9} {link['link']:<24} n {link['n']:>4d}, class differs on"
+                         f" {link['class_changed']:>4d}: {link['median_a_m']:6.2f} / {link['median_b_m']:6.2f}")
     for criterion, c in comparison["criteria"].items():
         lines.append(f"  {criterion.upper()} per receiving buoy (median / p90 |error|, m): {a} lower in"
                      f" {c['a_lower_cells']} of {c['cells']}")
