@@ -164,3 +164,15 @@ def test_bellhop_compatible_arrivals_split_an_eigenray_but_keep_its_time():
     assert np.sum(split.delay_s[direct_split] * power) / power.sum() == pytest.approx(expected, abs=MICROSECOND)
     with pytest.raises(RayTraceConfigError, match="beam_delay_order"):
         trace_arrivals(medium, 100.0, [100.0], [10.0], TraceConfig(beam_delay_order=3))
+
+
+def test_the_named_exact_settings_differ_only_in_the_beam_terms():
+    """exact_first_order() is exact() with BELLHOP's first-order beam delay and 0.05 rad merging, nothing else, so a
+    replay of the two compares those two knobs alone."""
+    import dataclasses
+
+    exact, first = TraceConfig.exact(), TraceConfig.exact_first_order()
+    assert exact == TraceConfig()
+    assert dataclasses.replace(exact, beam_delay_order=1, merge_phase_tolerance_rad=0.05) == first
+    assert TraceConfig.exact_first_order(num_rays=100).num_rays == 100
+    first.validate()

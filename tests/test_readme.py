@@ -33,10 +33,10 @@ SKIP = {
 
 # README command -> the concrete command run instead ({tmp}: a fresh folder, {vo}: the packaged data folder).
 RUN_AS = {
-    ".venv/bin/vo replay [--seeds gps,insitu] [--profiles baseline,weighted,hycom] [--arrivals bellhop|exact|both]"
-    " [--json] [--csv F] [--plot F.png] [--limit N]":
-        ".venv/bin/vo replay --seeds gps,insitu --profiles baseline,weighted,hycom --arrivals both --csv {tmp}/e.csv"
-        " --plot {tmp}/e.png --limit 3",
+    ".venv/bin/vo replay [--seeds gps,insitu] [--profiles baseline,weighted,hycom]"
+    " [--arrivals bellhop,exact,exact1|both|all] [--compare A,B] [--json] [--csv F] [--plot F.png] [--limit N]":
+        ".venv/bin/vo replay --seeds gps,insitu --profiles baseline,weighted,hycom --arrivals all --compare exact1,exact"
+        " --bootstrap 200 --csv {tmp}/e.csv --plot {tmp}/e.png --limit 3",
     ".venv/bin/vo topside [--port DEVICE] [--key FILE] [--vo-dir DIR] [--script FILE] [--json] [--yes] [--tx-slot C,S,N,E]":
         ".venv/bin/vo topside --vo-dir {vo} --script {tmp}/cast.vo --json --state-dir {tmp}",
     ".venv/bin/vo nmea check FILE": ".venv/bin/vo nmea check {tmp}/sentences.txt",

@@ -1,4 +1,5 @@
-"""The yardstick: the published ICEX20 results, replayed over every real event (about a minute on 2 cores)."""
+"""The yardstick: the published ICEX20 results, replayed over every real event in the three arrivals settings (a few
+minutes on 2 cores), and the vehicle's choice among them."""
 
 import json
 import os
@@ -8,7 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-from topside.replay import icex20_oceans, load_events, modes_of, paired_median_difference, run_replay, summarize
+from topside.replay import (compare_modes, icex20_oceans, load_events, modes_of, paired_median_difference, run_replay,
+                            summarize, vehicle_mode)
 
 
 @pytest.fixture(scope="module")
@@ -62,8 +64,9 @@ def test_the_ten_anomaly_events_are_fixed_by_nbc(stats, mode):
     assert len(nbc) == 10
     assert max(abs(r.error_m) for r in nbc) < 3.0
     assert all(r.bounces == 4 for r in nbc)
-    # The field method's failure is reproduced: MBC falls back to a class with a ~750 m/s group velocity.
-    assert all(abs(r.error_m) > 1000.0 and abs(r.gvel_mps - 750.9) < 3.0 for r in mbc)
+    # The field method's failure is reproduced: MBC falls back to a class with a ~750 m/s group velocity (BELLHOP's
+    # 750.7-751.1 m/s; the exact rays' class mean moves with the beam terms, to 754.2 m/s with exact1's).
+    assert all(abs(r.error_m) > 1000.0 and abs(r.gvel_mps - 750.9) < 4.0 for r in mbc)
 
 
 def test_cli_json_and_csv_on_a_few_events(data_dir, tmp_path):
@@ -98,6 +101,20 @@ def test_onboard_commands_do_not_import_topside_or_plotting(tmp_path, data_dir):
         "assert not bad, bad\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+
+
+def test_the_vehicle_setting_is_chosen_on_the_in_situ_seeds(stats):
+    """The vehicle's arrivals setting (GroupVelocityConfig's default) is the exact-ray setting with the lower NBC
+    median on the in situ seeds over all their events: a vehicle's seed is its own extrapolated range, never GPS."""
+    table, results = stats
+    vehicle = vehicle_mode()
+    assert vehicle in ("exact", "exact1")
+    other = "exact" if vehicle == "exact1" else "exact1"
+    comparison = compare_modes(results, vehicle, other, "insitu", resamples=2000)["criteria"]["nbc"]
+    assert comparison["all"]["n"] == 243 + 568
+    assert comparison["all"]["difference_m"] < 0.0
+    for profile in ("baseline", "weighted"):
+        assert table[(vehicle, "insitu", profile, "nbc")]["median"] < table[(other, "insitu", profile, "nbc")]["median"]
 
 
 def test_paired_bootstrap_interval_covers_a_known_shift():

@@ -54,11 +54,12 @@ class GroupVelocityConfig:
     grid_width_m: float = 10.0
     grid_height_m: float = 20.0
     max_bounces: int = 4
-    # The onboard default: the exact-ray arrivals. Over the 1294 ICEX20 events they give the lower median NBC error
-    # in 3 of the 5 published comparisons (BELLHOP's arrivals, TraceConfig.bellhop_compatible(), in 2, with the lower
-    # mean), and they fit the ranging budget: 1.5 ms per OWTT on a cached ray table, against about a second for
-    # stepping BELLHOP's 3501 beams again (README, "Two ways to form arrivals").
-    trace: TraceConfig = field(default_factory=TraceConfig.exact)
+    # The onboard default: the exact rays with first-order beam delays and merging within 0.05 rad. A vehicle's seed
+    # is its own extrapolated range, so the choice rests on the in situ seeds of the ICEX20 record (vo replay
+    # --arrivals exact,exact1): a lower NBC median than TraceConfig.exact() there in both profiles, its bootstrap
+    # interval clear of zero, at the same cost per OWTT on a cached ray table (README, "Two ways to form arrivals",
+    # with the figures and the links that carry the difference). BELLHOP's arrivals have no table to fit the budget.
+    trace: TraceConfig = field(default_factory=TraceConfig.exact_first_order)
 
     def validate(self) -> None:
         """Raise `RayTraceConfigError` naming the first setting that is out of its meaningful range."""
