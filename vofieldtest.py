@@ -19,8 +19,8 @@ vehicle's filter starts from its surface fix before the dive; with `--fixes none
 
 It then scores each daemon's ranges (`vo log export --kind range`) against the record's GPS ranges, per buoy and per
 link, beside the offline replay of the same events (`vo replay --csv`, GPS seeds and the field system's in-situ seeds,
-the same profile, criterion and exact arrivals) and the thesis' real-time figures. It imports none of onboard, hwsim
-or topside (as `vo demo`), so a bug in one cannot hide behind shared memory.
+the same profile, criterion and the vehicle's arrivals, exact1) and the thesis' real-time figures. It imports none of
+onboard, hwsim or topside (as `vo demo`), so a bug in one cannot hide behind shared memory.
 """
 
 from __future__ import annotations
@@ -387,10 +387,10 @@ def export_log(buoy: Buoy, kinds: str) -> list[dict]:
 
 
 def offline_replay(data: Path, profile: str, run: Path) -> dict:
-    """`vo replay` on the same events, this profile, exact arrivals: {(event, seed): error_m} of the daemon's
-    criterion. In-situ seeds exist only for the events whose field profile was this one."""
+    """`vo replay` on the same events, this profile, the vehicle's arrivals (exact1): {(event, seed): error_m} of the
+    daemon's criterion. In-situ seeds exist only for the events whose field profile was this one."""
     out = run / "replay.csv"
-    result = subprocess.run(_vo("replay", "--data", data, "--seeds", "gps,insitu", "--profiles", profile, "--arrivals", "exact",
+    result = subprocess.run(_vo("replay", "--data", data, "--seeds", "gps,insitu", "--profiles", profile, "--arrivals", "exact1",
                                 "--csv", out, "--quiet", "--json"), cwd=ROOT, capture_output=True, text=True)
     if result.returncode != 0:
         raise FieldTestError(f"vo replay failed: {result.stderr.strip()[-300:]}")

@@ -19,7 +19,7 @@ neighbouring class, whose range then agrees with the wrong position, and a filte
 bounce class j present on the grid is a hypothesis, equally likely a priori: its range r_j = v_j owtt (v_j = q_hat /
 t_j) must be where the vehicle is, so its posterior is p_j ~ N(r_j - q_hat; 0, seed_sigma^2). The class of the
 highest posterior is the nearest, as in the thesis' NBC, so the choice is unchanged (on the 1252 ICEX20 events with
-q_hat = GPS range, the choice of 1251 at any seed_sigma). What changes is that the ambiguity the other classes leave
+q_hat = GPS range, exact arrivals, weighted profile: the choice of 1251 at any seed_sigma). What changes is that the ambiguity the other classes leave
 is reported, not hidden: `ambiguity_m` = sqrt(sum_j p_j (r_j - r_chosen)^2), the spread of the class mixture about
 the chosen range, which the navigation filter adds to the range's variance, so a range whose class the seed cannot
 tell weighs little and cannot lock a wrong position in; `class_probability` is p of the chosen class. This is the
