@@ -110,17 +110,44 @@ def _segment_dxdp(p, x, s1, s2):
     return x / (p * s1 * s2)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _turns_at(p, c_node):
+    """Whether a ray of parameter p is horizontal (or would be evanescent) where the sound speed is c_node.
+
+    The same test as `_sine` returning 0, so that the nodes the cycle stops at are exactly the nodes whose sine is
+    0: testing c >= 1/p instead disagrees with it by a rounding of 1/p, and a ray horizontal at the source could
+    then cross a flat layer with sin = 0 at both ends (a 0/0 range)."""
+    return p * c_node >= 1.0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _turning_depth(z_a, c_a, z_b, c_b, near_is_a, p, inv_p):
+    """Depth where c reaches 1/p in the layer between nodes a and b (a above b), interpolated from node a as the
+    tracer always has; `near_is_a` says which node the ray is at (the other one it cannot enter). A ray already
+    horizontal at its node (the source on a local minimum, or beside a flat layer) turns right there: no
+    division by c_b - c_a, which is 0 for a flat layer. Otherwise 1/p lies between the two speeds up to rounding,
+    and the fraction is clamped to the layer."""
+    if _turns_at(p, c_a if near_is_a else c_b):
+        return z_a if near_is_a else z_b
+    fraction = (inv_p - c_a) / (c_b - c_a)
+    fraction = min(max(fraction, 0.0), 1.0)
+    return z_a + fraction * (z_b - z_a)
+
+
 @njit(cache=True, nogil=True)
-def _cycle_bounds(z, c, source_index, inv_p):
-    """Where the ray of ray parameter 1/inv_p turns: (top node, top depth, top is the surface, bottom node, bottom
-    depth, bottom is the seafloor). Upward from the source: the surface (node 0), or the layer where c reaches 1/p."""
+def _cycle_bounds(z, c, source_index, p, inv_p):
+    """Where the ray of ray parameter p (inv_p = 1/p) turns: (top node, top depth, top is the surface, bottom node,
+    bottom depth, bottom is the seafloor). Upward from the source: the surface (node 0), or the layer where c
+    reaches 1/p; likewise downward. A ray horizontal at the source with no lower speed on either side (a local
+    minimum, a flat layer, constant c) turns at the source on both sides: its half-cycle has no range, and
+    `evaluate_ray` takes it as the horizontal ray it is the limit of."""
     n = z.size
     top = source_index
     z_top = z[0]
     top_is_surface = True
     while top > 0:
-        if c[top - 1] >= inv_p:
-            z_top = z[top - 1] + (inv_p - c[top - 1]) / (c[top] - c[top - 1]) * (z[top] - z[top - 1])
+        if _turns_at(p, c[top - 1]):
+            z_top = _turning_depth(z[top - 1], c[top - 1], z[top], c[top], False, p, inv_p)
             top_is_surface = False
             break
         top -= 1
@@ -128,8 +155,8 @@ def _cycle_bounds(z, c, source_index, inv_p):
     z_bot = z[n - 1]
     bottom_is_seafloor = True
     while bottom < n - 1:
-        if c[bottom + 1] >= inv_p:
-            z_bot = z[bottom] + (inv_p - c[bottom]) / (c[bottom + 1] - c[bottom]) * (z[bottom + 1] - z[bottom])
+        if _turns_at(p, c[bottom + 1]):
+            z_bot = _turning_depth(z[bottom], c[bottom], z[bottom + 1], c[bottom + 1], True, p, inv_p)
             bottom_is_seafloor = False
             break
         bottom += 1
@@ -139,7 +166,7 @@ def _cycle_bounds(z, c, source_index, inv_p):
 @njit(cache=True, nogil=True)
 def half_cycle_rows(z, c, source_index, p):
     """The number of rows `build_half_cycle` writes for ray parameter p (without computing them)."""
-    top, _, top_is_surface, bottom, _, bottom_is_seafloor = _cycle_bounds(z, c, source_index, 1.0 / p)
+    top, _, top_is_surface, bottom, _, bottom_is_seafloor = _cycle_bounds(z, c, source_index, p, 1.0 / p)
     first_node = 1 if top_is_surface else top
     return 1 + max(bottom + 1 - first_node, 0) + (0 if bottom_is_seafloor else 1)
 
@@ -153,7 +180,7 @@ def build_half_cycle(z, c, source_index, p, table, rays, k):
     smallest sin|theta| of the rows).
     """
     inv_p = 1.0 / p
-    top, z_top, top_is_surface, bottom, z_bot, bottom_is_seafloor = _cycle_bounds(z, c, source_index, inv_p)
+    top, z_top, top_is_surface, bottom, z_bot, bottom_is_seafloor = _cycle_bounds(z, c, source_index, p, inv_p)
     # Interfaces strictly inside the cycle: below the top point down to the last node above the bottom point.
     first_node = 1 if top_is_surface else top
     rays[k, RAY_P] = p
@@ -429,13 +456,40 @@ def _path_at(table, base, rays, k, out, j):
 def evaluate_ray(z, c, table, rows, rays, k, ranges, out):
     """Where ray k (half-cycle in table[0:rows], constants rays[k]) is at each horizontal range (m): depth, travel
     time, arc length, dz/dp at fixed range, signed sin(theta) (positive = going down), sound speed and the four
-    event counts. Fills `out`."""
+    event counts. Fills `out`. A ray whose half-cycle has no range is the horizontal ray at the source
+    (`_horizontal_ray`)."""
+    if rays[k, RAY_HALF_X] <= 0.0:
+        _horizontal_ray(z, c, rays, k, rows, ranges, out)
+        return
     layer = np.full(NUM_LAYER, -1.0)
     for j in range(ranges.size):
         u, cycles, sign, row, dz, z_pt, dzdp, s, c_pt, g, p_loc, c_row, s_row = _point_at(z, c, table, 0, rows, rays,
                                                                                          k, ranges[j], layer)
         _store_point(out, j, rays, k, u, cycles, sign, row, dz, z_pt, dzdp, s, c_pt, g, p_loc, c_row, s_row)
         _path_at(table, 0, rays, k, out, j)
+
+
+@njit(cache=True, nogil=True)
+def _horizontal_ray(z, c, rays, k, rows, ranges, out):
+    """`evaluate_ray` for a ray launched horizontally where no lower sound speed lies on either side of the source:
+    on a local minimum, beside a flat layer, in constant c. Its half-cycle has no range (both turning points are
+    the source), so it cannot be unfolded; it is the limit of the rays launched at small angles, and that limit is
+    analytic. At a minimum they are ducted rays turning in the layer above and below, their turning depths
+    within O(theta0^2) of the source and their half-cycle O(theta0) long, so they tend to the horizontal line at
+    the source depth, travelled at the source's sound speed; in a flat layer the horizontal ray is straight
+    already. So at range r: depth z_s, time r / c_s, arc length r, no bounce, no turning point counted (their
+    count grows without bound in the limit, the events have no extent), dz/dp 0 (the tube of a caustic: such a
+    ray carries no beam, which is why `_ray_setup` leaves it out of the arrivals)."""
+    z_s, c_s = _row_zc(z, c, rays, k, rows, int(rays[k, RAY_SOURCE_ROW]))
+    for j in range(ranges.size):
+        out[j, :] = 0.0
+        out[j, OUT_Z] = z_s
+        out[j, OUT_TAU] = ranges[j] / c_s
+        out[j, OUT_ARC] = ranges[j]
+        out[j, OUT_C] = c_s
+        out[j, OUT_C_ROW] = c_s
+        out[j, OUT_ROW] = rays[k, RAY_SOURCE_ROW]
+        out[j, OUT_BRANCH] = 1.0
 
 
 @njit(cache=True, nogil=True)
@@ -825,6 +879,11 @@ def range_at_time(z, c, source_index, theta0, times, out_ranges):
     p = math.cos(theta0) / c[source_index]
     rows, source_row, _ = build_half_cycle(z, c, source_index, p, table, rays, 0)
     ray_constants(table, rows, source_row, theta0, rays, 0)
+    if rays[0, RAY_HALF_X] <= 0.0:  # the horizontal ray at the source (`_horizontal_ray`): r = c_s t exactly
+        c_s = _row_zc(z, c, rays, 0, rows, source_row)[1]
+        for k in range(times.size):
+            out_ranges[k] = max(times[k], 0.0) * c_s
+        return
     one = np.empty((1, NUM_OUT))
     at = np.empty(1)
     for k in range(times.size):
