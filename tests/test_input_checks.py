@@ -22,10 +22,12 @@ NAN, INF = float("nan"), float("inf")
 
 @pytest.mark.parametrize("depth,speed,error,name", [
     ([0.0, 500.0, 400.0], [1500.0, 1501.0, 1502.0], ProfileError, "increase strictly"),  # decreasing depths
-    ([0.0, 500.0, 500.0], [1500.0, 1501.0, 1502.0], ProfileError, "increase strictly"),  # repeated depth
+    ([0.0, 500.0, 500.0], [1500.0, 1501.0, 1502.0], ProfileError,  # a repeated depth with two sound speeds
+     r"increase strictly, got 500 m then 500 m at nodes 1 and 2 \(1501 and 1502 m/s\)"),
+    ([0.0, 0.0], [1500.0, 1500.0], ProfileError, "at least 2 distinct depths"),
     ([0.0, NAN], [1500.0, 1500.0], ProfileError, "Medium depth_m must be finite"),
     ([0.0, INF], [1500.0, 1500.0], ProfileError, "Medium depth_m must be finite"),
-    ([0.0, 100.0], [1500.0, INF], ProfileError, "Medium c_mps must be finite"),
+    ([0.0, 100.0], [1500.0, INF], ProfileError, r"Medium c_mps must be finite, got inf at 100 m \(node 1\)"),
     ([0.0, 100.0], [1500.0, 0.0], ProfileError, "Medium c_mps must be > 0"),
     ([0.0, 100.0], [-1500.0, 1500.0], ProfileError, "Medium c_mps must be > 0"),
     ([10.0, 100.0], [1500.0, 1500.0], ProfileError, "must start at the surface"),
@@ -43,11 +45,18 @@ def test_medium_refuses_bad_nodes(depth, speed, error, name):
     ({"bottom_depth_m": -1.0}, "bottom_depth_m"),
     ({"bottom_depth_m": 100.0, "grid_step_m": 0.0}, "grid_step_m"),
     ({"bottom_depth_m": 100.0, "layer_tolerance_mps": -0.1}, "layer_tolerance_mps"),
+    ({"bottom_depth_m": 100.0, "grid_step_m": 1e-5}, "grid_step_m 1e-05 m to bottom_depth_m 100 m is 1e[+]07 samples"),
+    ({"bottom_depth_m": 1e300}, "bottom_depth_m 1e[+]300 m"),
 ])
 def test_medium_from_profile_refuses_bad_settings(kwargs, name):
     profile = SoundSpeedProfile(np.array([0.0, 10.0]), np.array([1500.0, 1500.0]))
     with pytest.raises(GeometryError, match=name):
         Medium.from_profile(profile, **kwargs)
+
+
+def test_a_medium_merges_a_node_repeated_with_its_sound_speed():
+    medium = Medium(np.array([0.0, 500.0, 500.0, 1000.0]), np.array([1500.0, 1501.0, 1501.0, 1502.0]))
+    assert medium.depth_m.tolist() == [0.0, 500.0, 1000.0] and medium.c_mps.tolist() == [1500.0, 1501.0, 1502.0]
 
 
 def test_medium_from_profile_refuses_an_unknown_interpolant():

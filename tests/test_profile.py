@@ -31,15 +31,27 @@ def test_uniform_grid_ends_exactly_at_the_bottom():
 @pytest.mark.parametrize(
     "depth,speed,message",
     [
-        ([0.0, 10.0, 10.0], [1440.0, 1441.0, 1442.0], "not strictly increasing at level 2"),
-        ([0.0, 10.0], [1440.0, np.nan], "NaN"),
+        ([0.0, 10.0, 10.0], [1440.0, 1441.0, 1442.0], r"level 2: two sound speeds at 10 m \(1441 and 1442 m/s\)"),
+        ([0.0, 10.0, 5.0], [1440.0, 1441.0, 1442.0], r"not strictly increasing at level 2: 10 m then 5 m"),
+        ([0.0, 10.0], [1440.0, np.nan], r"sound speed is nan at 10 m \(level 1\)"),
+        ([0.0, 10.0, 20.0], [1440.0, np.inf, 1441.0], r"sound speed is inf at 10 m"),
+        ([0.0, 10.0, np.nan], [1440.0, 1441.0, 1442.0], r"depth is nan at level 2 \(after 10 m\)"),
         ([0.0], [1440.0], "at least 2"),
-        ([0.0, 10.0], [1440.0, -1.0], "positive"),
+        ([5.0, 5.0], [1440.0, 1440.0], "at least 2"),  # one sample, repeated
+        ([0.0, 10.0], [1440.0, -1.0], "positive, min is -1.0 m/s at 10 m"),
     ],
 )
 def test_bad_profiles_raise_a_clear_error(depth, speed, message):
     with pytest.raises(ProfileError, match=message):
         SoundSpeedProfile(np.array(depth), np.array(speed), "cast-x")
+
+
+def test_a_sample_repeated_with_its_sound_speed_is_merged():
+    profile = SoundSpeedProfile(np.array([0.0, 10.0, 10.0, 10.0, 20.0]), np.array([1440.0, 1441.0, 1441.0, 1441.0,
+                                                                                  1442.0]))
+    assert profile.depth_m.tolist() == [0.0, 10.0, 20.0] and profile.c_mps.tolist() == [1440.0, 1441.0, 1442.0]
+    assert harmonic_mean_speed([0.0, 10.0, 10.0, 20.0], [1440.0, 1441.0, 1441.0, 1442.0], 0.0, 20.0) == \
+        harmonic_mean_speed([0.0, 10.0, 20.0], [1440.0, 1441.0, 1442.0], 0.0, 20.0)
 
 
 def test_harmonic_mean_is_exact_for_a_linear_profile():

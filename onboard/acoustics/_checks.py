@@ -10,11 +10,15 @@ import math
 
 import numpy as np
 
-from .errors import GeometryError
+from .errors import GeometryError, ProfileError
 
 #: Largest horizontal range (m) the tracer accepts: the unfolded ray tables keep travel times to well under a
 #: microsecond up to here (float64 cumulative sums over the half-cycles), and no acoustic modem reaches further.
 MAX_RANGE_M = 1.0e6
+
+#: Most samples `Medium.from_profile` takes from a profile (bottom depth / grid step + 1): a 1000 km water column
+#: at 1 m. A ray table holds a row per sample per ray, so a step that small would exhaust memory, not trace.
+MAX_PROFILE_SAMPLES = 1_000_000
 
 
 def number(value, name: str, unit: str = "", error: type[Exception] = GeometryError) -> float:
@@ -88,6 +92,47 @@ def array(values, name: str, unit: str, low: float | None = None, high: float | 
             raise error(f"{name} must be {'<' if strict_high else '<='} {high:g}{_unit(unit)}, got {result.max():g}"
                         f"{_unit(unit)}")
     return np.ascontiguousarray(result)
+
+
+def profile_nodes(depth_m: np.ndarray, c_mps: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """Profile nodes (1-D float64 arrays of equal length) as the tracer takes them: depth increasing strictly, both
+    finite, else `ProfileError` naming the depth. Returns the nodes with repeated samples merged.
+
+    Repeated depths. The same depth with the same sound speed is one sample logged twice (a CTD pausing at a
+    depth, a file joined from two passes): the profile is a function of depth, so merging it changes nothing any
+    interpolant or ray sees, and it is merged. The same depth with two different speeds is a step that the
+    tracer's linear layers cannot represent and that no interpolant can pick a side of without inventing data:
+    refused, naming the depth and both speeds (bin or average the cast first, as `topside.tda.preprocess` does).
+    A depth that goes back up is refused likewise: the samples are out of order, and sorting them would hide a
+    mixed-up file."""
+    bad_depth = np.flatnonzero(~np.isfinite(depth_m))
+    if bad_depth.size:
+        i = int(bad_depth[0])
+        after = f" (after {depth_m[i - 1]:g} m)" if i > 0 and np.isfinite(depth_m[i - 1]) else ""
+        raise ProfileError(f"{what}: depth is {float(depth_m[i])!r} at level {i}{after}; depths must be finite numbers of m")
+    bad_c = np.flatnonzero(~np.isfinite(c_mps))
+    if bad_c.size:
+        i = int(bad_c[0])
+        raise ProfileError(f"{what}: sound speed is {float(c_mps[i])!r} at {depth_m[i]:g} m (level {i}); it must be a"
+                           " finite number of m/s")
+    steps = np.diff(depth_m)
+    back = np.flatnonzero(steps < 0.0)
+    if back.size:
+        i = int(back[0])
+        raise ProfileError(f"{what}: depth not strictly increasing at level {i + 1}: {depth_m[i]:g} m then"
+                           f" {depth_m[i + 1]:g} m (the samples are out of order)")
+    repeated = np.flatnonzero(steps == 0.0)
+    if repeated.size:
+        differ = repeated[c_mps[repeated] != c_mps[repeated + 1]]
+        if differ.size:
+            i = int(differ[0])
+            raise ProfileError(f"{what}: depth not strictly increasing at level {i + 1}: two sound speeds at"
+                               f" {depth_m[i]:g} m ({c_mps[i]:.6g} and {c_mps[i + 1]:.6g} m/s); a repeated depth is"
+                               " merged only when its sound speed repeats too")
+        keep = np.ones(depth_m.size, dtype=bool)
+        keep[repeated + 1] = False
+        depth_m, c_mps = depth_m[keep], c_mps[keep]
+    return np.ascontiguousarray(depth_m), np.ascontiguousarray(c_mps)
 
 
 def launch_angles(values, name: str = "angles_deg") -> np.ndarray:

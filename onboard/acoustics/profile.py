@@ -18,7 +18,7 @@ from typing import Literal
 
 import numpy as np
 
-from ._checks import number
+from ._checks import number, profile_nodes
 from ._cubic import hermite_evaluate, not_a_knot_slopes, pchip_slopes
 from .errors import ProfileError
 
@@ -28,25 +28,26 @@ INTERPOLATIONS: tuple[str, ...] = ("linear", "pchip", "spline")
 __all__ = ["SoundSpeedProfile", "Interpolation", "INTERPOLATIONS", "harmonic_mean_speed"]
 
 
-def _check_nodes(depth_m: np.ndarray, c_mps: np.ndarray, what: str) -> None:
+def _check_nodes(depth_m: np.ndarray, c_mps: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """The nodes, checked (`_checks.profile_nodes`: finite, depth increasing, a repeated sample merged) and c > 0."""
     if depth_m.ndim != 1 or c_mps.shape != depth_m.shape:
         raise ProfileError(f"{what}: depth and sound speed must be 1-D of equal length, got {depth_m.shape} and {c_mps.shape}")
+    depth_m, c_mps = profile_nodes(depth_m, c_mps, what)
     if depth_m.size < 2:
         raise ProfileError(f"{what}: need at least 2 depth levels, got {depth_m.size}")
-    if not (np.all(np.isfinite(depth_m)) and np.all(np.isfinite(c_mps))):
-        bad = np.flatnonzero(~(np.isfinite(depth_m) & np.isfinite(c_mps)))
-        raise ProfileError(f"{what}: NaN or infinite value at level(s) {bad.tolist()}")
-    steps = np.diff(depth_m)
-    if np.any(steps <= 0):
-        i = int(np.flatnonzero(steps <= 0)[0])
-        raise ProfileError(f"{what}: depth not strictly increasing at level {i + 1} ({depth_m[i]} m -> {depth_m[i + 1]} m)")
     if np.any(c_mps <= 0):
-        raise ProfileError(f"{what}: sound speed must be positive, min is {c_mps.min()} m/s")
+        i = int(np.argmin(c_mps))
+        raise ProfileError(f"{what}: sound speed must be positive, min is {c_mps[i]} m/s at {depth_m[i]:g} m")
+    return depth_m, c_mps
 
 
 @dataclass(frozen=True, eq=False)
 class SoundSpeedProfile:
-    """Sound speed nodes (depth_m positive down, strictly increasing; c_mps in m/s) and a name for reports."""
+    """Sound speed nodes (depth_m positive down, strictly increasing; c_mps in m/s) and a name for reports.
+
+    A sample repeated at the same depth with the same sound speed is merged into one node; the same depth with
+    two speeds, a depth going back up and a non-finite value are refused with a `ProfileError` naming the depth
+    (`_checks.profile_nodes` says why)."""
 
     depth_m: np.ndarray
     c_mps: np.ndarray
@@ -55,7 +56,7 @@ class SoundSpeedProfile:
     def __post_init__(self) -> None:
         depth = np.ascontiguousarray(self.depth_m, dtype=np.float64)
         c = np.ascontiguousarray(self.c_mps, dtype=np.float64)
-        _check_nodes(depth, c, self.name)
+        depth, c = _check_nodes(depth, c, self.name)
         depth.flags.writeable = False
         c.flags.writeable = False
         object.__setattr__(self, "depth_m", depth)
@@ -101,7 +102,7 @@ def harmonic_mean_speed(depth_m: np.ndarray, c_mps: np.ndarray, z1_m: float, z2_
     """Harmonic mean of a piecewise-linear c(z) between z1 and z2: (z2 - z1) / integral(dz / c)."""
     depth_m = np.asarray(depth_m, dtype=np.float64)
     c_mps = np.asarray(c_mps, dtype=np.float64)
-    _check_nodes(depth_m, c_mps, "harmonic_mean_speed")
+    depth_m, c_mps = _check_nodes(depth_m, c_mps, "harmonic_mean_speed")
     lo, hi = sorted((_finite_depth(z1_m, "z1_m"), _finite_depth(z2_m, "z2_m")))
     if hi - lo < 1e-9:
         return float(np.interp(lo, depth_m, c_mps))

@@ -172,19 +172,30 @@ class Medium:
     sample_c_mps: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        # The kernels trust these arrays (node 0 is the surface, depth increases, c > 0): check them once here.
+        # The kernels trust these arrays (node 0 is the surface, depth increases, c > 0, all finite): check them
+        # once here, naming the depth of a bad node. A node repeated with its sound speed is merged (as in
+        # SoundSpeedProfile, `_checks.profile_nodes`); a depth with two speeds is refused.
         depth = check.array(self.depth_m, "Medium depth_m", "m", low=0.0, error=ProfileError)
-        c = check.array(self.c_mps, "Medium c_mps", "m/s", low=0.0, strict_low=True, error=ProfileError)
+        c = np.atleast_1d(np.asarray(self.c_mps, dtype=np.float64))
+        if c.shape == depth.shape:
+            bad = np.flatnonzero(~np.isfinite(c))
+            if bad.size:
+                i = int(bad[0])
+                raise ProfileError(f"Medium c_mps must be finite, got {float(c[i])!r} at {depth[i]:g} m (node {i})")
+        c = check.array(c, "Medium c_mps", "m/s", low=0.0, strict_low=True, error=ProfileError)
         if depth.size < 2 or c.shape != depth.shape:
             raise ProfileError(f"Medium depth_m and c_mps must have the same length, at least 2, got {depth.size} and"
                                f" {c.size}")
         if depth[0] != 0.0:
             raise ProfileError(f"Medium depth_m must start at the surface (0 m), got {depth[0]:g} m")
         steps = np.diff(depth)
-        if np.any(steps <= 0.0):
-            i = int(np.flatnonzero(steps <= 0.0)[0])
+        if np.any(steps < 0.0) or np.any((steps == 0.0) & (c[:-1] != c[1:])):
+            i = int(np.flatnonzero((steps < 0.0) | ((steps == 0.0) & (c[:-1] != c[1:])))[0])
             raise ProfileError(f"Medium depth_m must increase strictly, got {depth[i]:g} m then {depth[i + 1]:g} m at"
-                               f" nodes {i} and {i + 1}")
+                               f" nodes {i} and {i + 1} ({c[i]:.6g} and {c[i + 1]:.6g} m/s)")
+        depth, c = check.profile_nodes(depth, c, "Medium")
+        if depth.size < 2:
+            raise ProfileError(f"Medium needs at least 2 distinct depths, got only {depth[0]:g} m")
         object.__setattr__(self, "depth_m", depth)
         object.__setattr__(self, "c_mps", c)
         if (self.sample_depth_m is None) != (self.sample_c_mps is None):
@@ -224,6 +235,10 @@ class Medium:
         layer_tolerance_mps = check.non_negative(layer_tolerance_mps, "layer_tolerance_mps", "m/s")
         if method not in INTERPOLATIONS:
             raise ProfileError(f"method must be one of {INTERPOLATIONS}, got {method!r}")
+        samples = math.floor(bottom_depth_m / grid_step_m) + 1
+        if samples > check.MAX_PROFILE_SAMPLES:
+            raise GeometryError(f"grid_step_m {grid_step_m:g} m to bottom_depth_m {bottom_depth_m:g} m is {samples:.3g}"
+                                f" samples, more than the tracer takes ({check.MAX_PROFILE_SAMPLES}); use a coarser step")
         sampled = profile.on_uniform_grid(bottom_depth_m, grid_step_m, method)
         keep = K.simplify_polyline(sampled.depth_m, sampled.c_mps, float(layer_tolerance_mps))
         return cls(np.ascontiguousarray(sampled.depth_m[keep]), np.ascontiguousarray(sampled.c_mps[keep]), profile.name,
