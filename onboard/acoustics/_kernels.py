@@ -54,9 +54,34 @@ NUM_RAY = 22
 # Below this sin(theta) a layer end counts as a turning point for `_span_misses_receivers` (far above round-off).
 _SAFE_SINE = 1e-4
 
+# Launch angles closer to horizontal than this (rad) are traced as the horizontal ray (`launch_parameter`).
+GRAZING_ANGLE_RAD = 1e-5
+
 # Constants of the layer below one half-cycle row, kept while consecutive points stay in it (`_locate_geometry`).
 LAYER_ROW, LAYER_Z, LAYER_C, LAYER_S, LAYER_X, LAYER_D, LAYER_DZ, LAYER_G, LAYER_P = range(9)
 NUM_LAYER = 9
+
+
+@njit(cache=True, nogil=True)
+def launch_parameter(theta0, c_source):
+    """The ray parameter p = cos(theta0) / c_source of a ray launched at theta0 (rad), with the small-angle rule.
+
+    Why the rule. A ray launched at theta0 turns where c = c_source / cos(theta0), only c_source theta0^2 / 2 above
+    the source's speed: for |theta0| below about 1e-7 rad that is within a few float64 ulps of c_source, and
+    whether the ray counts as horizontal (p c_source >= 1, `_sine` = 0) or as a ray of sin ~ 1.5e-8 depends on
+    how 1 / c_source rounds. Such a ray in a nearly flat layer (a 1e-9 m/s local minimum at the source) turns
+    over tens of km of range with its speed and angle known to a few ulps, and its travel time inside that arc
+    comes out wrong by tens of percent. So a launch within GRAZING_ANGLE_RAD (1e-5 rad, 0.00057 deg) of
+    horizontal is the horizontal ray: p is the smallest float with p c_source >= 1. It turns at the source towards
+    any lower sound speed beside it, or, with none (a local minimum, a flat layer, constant c), stays at the source
+    depth (`_horizontal_ray`). Above 1e-5 rad the turning offset is at least 3e5 ulps of c; the ICEX20 fans have
+    no ray below 2.9e-4 rad except the TDA's 0 deg ray, which is horizontal by this rule."""
+    if abs(theta0) >= GRAZING_ANGLE_RAD:
+        return math.cos(theta0) / c_source
+    p = 1.0 / c_source
+    while p * c_source < 1.0:
+        p = np.nextafter(p, np.inf)
+    return p
 
 
 @njit(cache=True, nogil=True)
@@ -513,7 +538,7 @@ def _ray_setup(z, c, source_index, theta0, bottom_c, bottom_atten, bottom_densit
     """Tabulate the half-cycle of the ray launched at theta0 (rad) into table[0:] and its constants into rays[k],
     with the bottom reflection loss. c_min: the slowest sound speed of the water column. Returns (rows written,
     whether the ray goes anywhere)."""
-    p = math.cos(theta0) / c[source_index]
+    p = launch_parameter(theta0, c[source_index])
     rows, source_row, s_min = build_half_cycle(z, c, source_index, p, table, rays, k)
     if table[rows - 1, COL_X] <= 0.0:
         return rows, False
@@ -557,7 +582,7 @@ def build_ray_tables(z, c, source_index, angles_rad, bottom_c, bottom_atten, bot
     n_rays = angles_rad.size
     p = np.empty(n_rays)
     for i in range(n_rays):
-        p[i] = math.cos(angles_rad[i]) / c[source_index]  # as _ray_setup computes it
+        p[i] = launch_parameter(angles_rad[i], c[source_index])  # as _ray_setup computes it
     owner = _first_with_same_p(p)
     counts = np.zeros(n_rays, dtype=np.int64)
     offsets = np.zeros(n_rays, dtype=np.int64)
@@ -714,6 +739,11 @@ def _add_beam(i, j, table, base, rays, k, range_m, dzdtheta, tube, sigma, reach,
         if abs(offset) > reach:
             continue
         a = base_amp * math.exp(-0.5 * (offset / sigma) ** 2)
+        if not a > 0.0:
+            # Underflowed to 0 (thousands of bottom bounces of a near-vertical ray): it adds nothing, and an arrival
+            # made only of such contributions would have no mean delay (0/0). A contribution of any amplitude
+            # the sums can hold is kept, so every ICEX20 arrival is unchanged.
+            continue
         tau = out[j, OUT_TAU]
         if delay_order >= 1:
             tau += offset * dtau_dz
@@ -865,7 +895,7 @@ def trace_positions(z, c, source_index, angles_rad, ranges, out_all):
     rays = np.zeros((1, NUM_RAY))
     for i in range(angles_rad.size):
         theta0 = angles_rad[i]
-        p = math.cos(theta0) / c[source_index]
+        p = launch_parameter(theta0, c[source_index])
         rows, source_row, _ = build_half_cycle(z, c, source_index, p, table, rays, 0)
         ray_constants(table, rows, source_row, theta0, rays, 0)
         evaluate_ray(z, c, table, rows, rays, 0, ranges, out_all[i])
@@ -876,7 +906,7 @@ def range_at_time(z, c, source_index, theta0, times, out_ranges):
     """Horizontal range (m) a ray has reached at each travel time, by bisection on the exact tau(range)."""
     table = np.empty((z.size + 2, NUM_COLS))
     rays = np.zeros((1, NUM_RAY))
-    p = math.cos(theta0) / c[source_index]
+    p = launch_parameter(theta0, c[source_index])
     rows, source_row, _ = build_half_cycle(z, c, source_index, p, table, rays, 0)
     ray_constants(table, rows, source_row, theta0, rays, 0)
     if rays[0, RAY_HALF_X] <= 0.0:  # the horizontal ray at the source (`_horizontal_ray`): r = c_s t exactly
