@@ -15,11 +15,15 @@ from onboard.acoustics.soundspeed import mackenzie, unesco
 from onboard.acoustics.vofile import read_vo_file
 from onboard.icex20 import FIELD_WEIGHTS as FIELD_WEIGHTS_ICEX20
 from topside.tda import (
+    ICEX20_LAUNCH_ANGLES_DEG,
+    ICEX20_TIMEFRONTS_S,
+    Cast,
     CastFileError,
     CastSelectionError,
     RankConfig,
     RankConfigError,
     RankingCancelled,
+    RayTraceError,
     TooFewDepthsError,
     choose_set,
     choose_set_text,
@@ -334,6 +338,48 @@ def test_progress_and_cancellation(cast2, eof_set):
     polls = iter([False, False, True])
     with pytest.raises(RankingCancelled, match="after 17 of 65"):
         rank(cast2, eof_set, config=RankConfig(chunk=16), cancel=lambda: next(polls))
+
+
+def _cast2_with(casts, change, label):
+    """Cast 2's samples with `change(depth, c)` applied to the sound speeds (a noisy real cast's features)."""
+    cast = select_cast(casts, number=2)
+    c = change(cast.depth_m, cast.c_mps.copy())
+    return Cast(label, cast.time, cast.latitude_deg, cast.longitude_deg, cast.depth_m, c, None, None, cast.source,
+                "test: " + label, 2)
+
+
+@pytest.mark.parametrize("feature", ["minimum", "flat layer"])
+def test_a_cast_with_a_minimum_or_a_flat_layer_at_the_source_ranks(casts, eof_set, feature):
+    # Issue 18: such casts crashed `rank` with a ZeroDivisionError in the exact tracer (the 0 deg ray of the fan).
+    def change(depth, c):
+        bins = np.floor(depth + 0.5)
+        if feature == "minimum":  # the 30 m bin 0.05 m/s below both neighbours
+            at = bins == 30
+            c[at] = c[at] - c[at].mean() + min(c[bins == 29].mean(), c[bins == 31].mean()) - 0.05
+        else:  # the 29 m bin equal to the 30 m one: a flat 1 m layer above the source
+            c[bins == 29] = c[bins == 29] - c[bins == 29].mean() + c[bins == 30].mean()
+        return c
+
+    gridded = preprocess(_cast2_with(casts, change, feature), eof_set.depth_m)
+    ranking = rank(gridded, eof_set, mode="full")
+    assert len(ranking.rows) > 40 and not ranking.dropped
+    assert all(math.isfinite(row.penalty) for row in ranking.rows)
+    zero = ICEX20_LAUNCH_ANGLES_DEG.index(0.0)
+    if feature == "minimum":  # the cast's horizontal ray runs along the minimum at its sound speed
+        assert np.all(ranking.reference_z_m[zero] == 30.0)
+        c30 = float(np.interp(30.0, ranking.grid_depth_m, ranking.reference_c_mps))
+        assert ranking.reference_r_m[zero] == pytest.approx(c30 * np.array(ICEX20_TIMEFRONTS_S), rel=1e-12)
+
+
+def test_a_cast_the_tracer_refuses_is_a_ray_trace_error_naming_the_depth(casts, eof_set):
+    # A bin that holds only Sea-Bird's bad flag (-9.99e-29) has no sound speed: the rank says so, it does not crash.
+    def change(depth, c):
+        c[np.floor(depth + 0.5) == 40] = -9.99e-29
+        return c
+
+    gridded = preprocess(_cast2_with(casts, change, "bad flag"), eof_set.depth_m)
+    with pytest.raises(RayTraceError, match=r"sound speed must be positive, min is -9.99e-29 m/s at 40 m"):
+        rank(gridded, eof_set, mode="full")
 
 
 def test_config_is_validated(cast2, eof_set):

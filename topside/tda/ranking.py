@@ -28,8 +28,11 @@ Modes:
 `RankRow.env_std_mps` is the row's own std of |c_hat - c|; the published table's sspSTD column was left in
 combo order by a bug, which is not copied.
 
-A subset whose rays cannot be traced (a complex reflection angle in the Euler march, or a travel time a ray
-never reaches) is dropped from the z-score population and listed in `Ranking.dropped`, as the original did.
+A subset whose rays cannot be traced (a complex reflection angle in the Euler march, a travel time a ray
+never reaches, or a profile the exact tracer refuses, its reason in `Ranking.drop_reasons`) is dropped from the
+z-score population and listed in `Ranking.dropped`, as the original did. The exact tracer takes any finite
+profile, a local sound speed minimum or a flat 1 m layer at the source included (issue 18): a cast whose own rays
+fail raises `RayTraceError` with the reason, never an arithmetic error.
 """
 
 from __future__ import annotations
@@ -264,6 +267,8 @@ class Ranking:
     shift_z_m: np.ndarray
     num_steps: int  # Euler march length (also reported for the exact tracer)
     elapsed_s: float = 0.0
+    # combo -> the acoustic core's reason for a subset the exact tracer refused (the Euler tracer's drops have none)
+    drop_reasons: dict = field(default_factory=dict)
     _by_combo: dict = field(default_factory=dict, repr=False)
 
     def __len__(self) -> int:
@@ -374,6 +379,7 @@ def rank(gridded_cast: GriddedCast, eof_set, mode: Mode = "full", config: RankCo
     z = np.empty_like(r)
     ok = np.zeros(total, dtype=bool)
     tables = tracing.spline_tables(profiles, config.grid_step_m) if tracer == "euler" else None
+    problems: dict[int, str] = {}  # profile index -> why the exact tracer refused it
     done = 0
     while done < total:
         if _cancelled(cancel):
@@ -385,19 +391,23 @@ def rank(gridded_cast: GriddedCast, eof_set, mode: Mode = "full", config: RankCo
                 part, config.source_depth_m, config.launch_angles_deg, config.timefronts_s, config.march_step_m,
                 num_steps, config.bottom_depth_m)
         else:
+            chunk_problems: dict[int, str] = {}
             r[done:stop], z[done:stop], ok[done:stop] = tracing.exact_timefronts(
                 profiles[done:stop], config.grid_step_m, config.source_depth_m, config.launch_angles_deg,
-                config.timefronts_s, config.bottom_depth_m)
+                config.timefronts_s, config.bottom_depth_m, chunk_problems)
+            problems.update({done + i: text for i, text in chunk_problems.items()})
         done = stop
         if progress is not None:
             progress(done, total)
     ok &= np.all(np.isfinite(r), axis=(1, 2)) & np.all(np.isfinite(z), axis=(1, 2))
     if not ok[0]:
+        why = problems.get(0) or f"a complex reflection angle or a ray short of {config.timefronts_s[-1]:g} s"
         raise RayTraceError(f"the rays of {gridded.cast.label()} itself cannot be traced with the {tracer} tracer "
-                            f"(a complex reflection angle or a ray short of {config.timefronts_s[-1]:g} s); nothing to rank against")
+                            f"({why}); nothing to rank against")
     good = ok[1:]
     traced = passed[good]
     dropped = tuple(int(c) + 1 for c in passed[~good])
+    drop_reasons = {int(passed[i - 1]) + 1: text for i, text in problems.items() if i > 0}
     shift_r = r[1:][good] - r[0][None]
     shift_z = z[1:][good] - z[0][None]
     distance = np.hypot(shift_r, shift_z)  # (n, rays, times)
@@ -432,4 +442,5 @@ def rank(gridded_cast: GriddedCast, eof_set, mode: Mode = "full", config: RankCo
         env_threshold_mps=threshold, passed=passed, traced=traced, dropped=dropped, rows=tuple(rows),
         grid_depth_m=grid, reference_c_mps=reference, reference_r_m=r[0], reference_z_m=z[0],
         shift_r_m=shift_r, shift_z_m=shift_z, num_steps=num_steps, elapsed_s=time.perf_counter() - started,
+        drop_reasons=drop_reasons,
     )

@@ -93,8 +93,15 @@ def _medium(c_mps: np.ndarray, dz_m: float, bottom_depth_m: float):
 
 
 def exact_timefronts(c_mps: np.ndarray, dz_m: float, source_depth_m: float, angles_deg, times_s,
-                     bottom_depth_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """As `euler_timefronts`, with the exact tracer of the acoustic core (every ray reaches every time)."""
+                     bottom_depth_m: float, problems: dict[int, str] | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """As `euler_timefronts`, with the exact tracer of the acoustic core (every ray reaches every time).
+
+    The exact tracer takes any finite profile, a local minimum or a flat layer at the source included. A profile it
+    refuses (a non-finite or non-positive sound speed: its `AcousticsError` names the depth) is not ok, its rays
+    NaN, and the error's message goes into `problems` (profile index -> message) when one is given, so that the
+    ranking can drop that subset, or say why the cast itself cannot be ranked."""
+    from onboard.acoustics.errors import AcousticsError
     from onboard.acoustics.raytrace import timefronts
 
     c = np.atleast_2d(np.asarray(c_mps, dtype=np.float64))
@@ -102,9 +109,16 @@ def exact_timefronts(c_mps: np.ndarray, dz_m: float, source_depth_m: float, angl
     times = np.asarray(times_s, dtype=np.float64)
     r = np.empty((c.shape[0], angles.size, times.size))
     z = np.empty_like(r)
+    ok = np.ones(c.shape[0], dtype=bool)
     for p in range(c.shape[0]):
-        r[p], z[p] = timefronts(_medium(c[p], dz_m, bottom_depth_m), source_depth_m, angles, times)
-    return r, z, np.ones(c.shape[0], dtype=bool)
+        try:
+            r[p], z[p] = timefronts(_medium(c[p], dz_m, bottom_depth_m), source_depth_m, angles, times)
+        except AcousticsError as exc:
+            r[p] = z[p] = np.nan
+            ok[p] = False
+            if problems is not None:
+                problems[p] = str(exc)
+    return r, z, ok
 
 
 def exact_paths(c_mps: np.ndarray, dz_m: float, source_depth_m: float, angles_deg, max_time_s: float,
