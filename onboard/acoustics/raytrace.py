@@ -25,7 +25,10 @@ needs a few dozen layers, not thousands, and the travel-time change is below a m
 
 Rays. Inside a linear layer a ray is a circular arc with closed-form range, time and arc length, so rays
 are exact (see `_kernels.py`); with a flat bottom each ray repeats one half-cycle, so its cost does not
-grow with range and no ray is ever traced beyond the receivers.
+grow with range and no ray is ever traced beyond the receivers. Any finite profile traces: a launch within
+1e-5 rad of horizontal is the horizontal ray (`_kernels.launch_parameter` says why), which bends towards a lower
+sound speed beside the source or, with none (the source on a local minimum, beside a flat layer, in constant c),
+runs along the source depth at the source's speed, the analytic limit of the ducted rays (`_horizontal_ray`).
 
 Amplitude model. Each ray is a Gaussian beam in depth (BELLHOP's "geometric Gaussian beam"): at range r it
 carries the geometric spreading amplitude 1/sqrt(r |dz/dtheta0|) for a unit source at 1 m, where
@@ -155,7 +158,8 @@ class TraceConfig:
 
     def launch_angles_deg(self) -> np.ndarray:
         fan = launch_fan_deg(self.min_angle_deg, self.max_angle_deg, self.num_rays)
-        # A perfectly horizontal ray sits on its own turning point; nudge it by a negligible angle.
+        # A perfectly horizontal ray sits on its own turning point; nudge it by a negligible angle to give it a side
+        # (down) for the branch it starts on. The kernels trace it as the horizontal ray (`_kernels.launch_parameter`).
         return np.where(np.abs(fan) < 1e-9, 1e-9, fan)
 
 
