@@ -371,6 +371,32 @@ def test_a_cast_with_a_minimum_or_a_flat_layer_at_the_source_ranks(casts, eof_se
         assert ranking.reference_r_m[zero] == pytest.approx(c30 * np.array(ICEX20_TIMEFRONTS_S), rel=1e-12)
 
 
+# A cast the property tests drew (tests/test_raytrace_properties.py): 1 m samples from 2 m at a 0.1 m/s resolution.
+GRAZING_CAST_C_MPS = np.round(np.array([
+    1432.9, 1433.2, 1433.2, 1433.6, 1433.7, 1433.9, 1434.0, 1434.2, 1434.3, 1434.5, 1434.6, 1434.7, 1434.8, 1434.9,
+    1435.0, 1435.0, 1435.2, 1435.3, 1435.2, 1435.4, 1435.4, 1435.4, 1435.5, 1435.5, 1435.5, 1435.5, 1435.5, 1435.5,
+    1435.5, 1435.3, 1435.4, 1435.4, 1435.4, 1435.3, 1435.2, 1435.1, 1435.1, 1435.0, 1435.0, 1434.8, 1434.7]) / 0.1) * 0.1
+
+
+@pytest.mark.parametrize("mode", ["thesis", "full"])
+def test_a_horizontal_ray_from_the_flat_surface_fill_is_an_answer_not_a_crash(eof_set, mode):
+    # From a 2 m source, in the flat 0-2 m surface fill, both tracers divided by zero on the 0 deg ray: the exact
+    # one by the zero range of its half-cycle, the thesis' Euler march by sin(theta) = 0 after a horizontal
+    # reflection left the ray a rounding error above the surface. The exact tracer's horizontal ray now stays in
+    # the flat layer at 2 m. The march, as published, then meets a reflection angle with |cos| > 1 (the original's
+    # "caught ray error", complex in MATLAB) on the cast itself: a RayTraceError, which the console reports.
+    depth = np.arange(2.0, 2.0 + GRAZING_CAST_C_MPS.size)
+    cast = Cast("grazing", None, None, None, depth, GRAZING_CAST_C_MPS, None, None, "SBE 19plus", "test")
+    gridded = preprocess(cast, eof_set.depth_m)
+    if mode == "thesis":
+        with pytest.raises(RayTraceError, match="with the euler tracer"):
+            rank(gridded, eof_set, mode=mode, config=RankConfig(source_depth_m=2.0))
+        return
+    ranking = rank(gridded, eof_set, mode=mode, config=RankConfig(source_depth_m=2.0))
+    assert len(ranking.rows) > 40 and all(math.isfinite(row.penalty) for row in ranking.rows)
+    assert np.all(ranking.reference_z_m[ICEX20_LAUNCH_ANGLES_DEG.index(0.0)] == 2.0)
+
+
 def test_a_cast_the_tracer_refuses_is_a_ray_trace_error_naming_the_depth(casts, eof_set):
     # A bin that holds only Sea-Bird's bad flag (-9.99e-29) has no sound speed: the rank says so, it does not crash.
     def change(depth, c):

@@ -130,7 +130,12 @@ def _fan(c_coef, cz_coef, z0, dz, source_depth, angles, num_steps, ds, bottom_de
             k = nxt[j]
             r_try = r[j] + ds * cos_th[j]
             z_try = z[j] + ds * sin_th[j]
-            if z_try > bottom_depth or z_try < 0.0:
+            # The original divides by sin(theta) below. A ray exactly horizontal a rounding error outside the
+            # water (after a grazing surface reflection in a flat layer, such as the TDA's 0-2 m surface fill, which
+            # a 0 deg ray launched near the surface reaches) cannot reach the boundary: where MATLAB carried Inf
+            # into the timefronts, this march takes a normal step along it. Any ray that moves vertically is
+            # marched exactly as published.
+            if (z_try > bottom_depth or z_try < 0.0) and sin_th[j] != 0.0:
                 surface = z_try < 0.0
                 delta = ((0.0 if surface else bottom_depth) - z[j]) / sin_th[j]
                 # Boundary point m+1, with the old segment constants in the Snell angle.
