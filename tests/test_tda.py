@@ -15,11 +15,15 @@ from onboard.acoustics.soundspeed import mackenzie, unesco
 from onboard.acoustics.vofile import read_vo_file
 from onboard.icex20 import FIELD_WEIGHTS as FIELD_WEIGHTS_ICEX20
 from topside.tda import (
+    ICEX20_LAUNCH_ANGLES_DEG,
+    ICEX20_TIMEFRONTS_S,
+    Cast,
     CastFileError,
     CastSelectionError,
     RankConfig,
     RankConfigError,
     RankingCancelled,
+    RayTraceError,
     TooFewDepthsError,
     choose_set,
     choose_set_text,
@@ -339,6 +343,74 @@ def test_progress_and_cancellation(cast2, eof_set):
     polls = iter([False, False, True])
     with pytest.raises(RankingCancelled, match="after 17 of 65"):
         rank(cast2, eof_set, config=RankConfig(chunk=16), cancel=lambda: next(polls))
+
+
+def _cast2_with(casts, change, label):
+    """Cast 2's samples with `change(depth, c)` applied to the sound speeds (a noisy real cast's features)."""
+    cast = select_cast(casts, number=2)
+    c = change(cast.depth_m, cast.c_mps.copy())
+    return Cast(label, cast.time, cast.latitude_deg, cast.longitude_deg, cast.depth_m, c, None, None, cast.source,
+                "test: " + label, 2)
+
+
+@pytest.mark.parametrize("feature", ["minimum", "flat layer"])
+def test_a_cast_with_a_minimum_or_a_flat_layer_at_the_source_ranks(casts, eof_set, feature):
+    # Issue 18: such casts crashed `rank` with a ZeroDivisionError in the exact tracer (the 0 deg ray of the fan).
+    def change(depth, c):
+        bins = np.floor(depth + 0.5)
+        if feature == "minimum":  # the 30 m bin 0.05 m/s below both neighbours
+            at = bins == 30
+            c[at] = c[at] - c[at].mean() + min(c[bins == 29].mean(), c[bins == 31].mean()) - 0.05
+        else:  # the 29 m bin equal to the 30 m one: a flat 1 m layer above the source
+            c[bins == 29] = c[bins == 29] - c[bins == 29].mean() + c[bins == 30].mean()
+        return c
+
+    gridded = preprocess(_cast2_with(casts, change, feature), eof_set.depth_m)
+    ranking = rank(gridded, eof_set, mode="full")
+    assert len(ranking.rows) > 40 and not ranking.dropped
+    assert all(math.isfinite(row.penalty) for row in ranking.rows)
+    zero = ICEX20_LAUNCH_ANGLES_DEG.index(0.0)
+    if feature == "minimum":  # the cast's horizontal ray runs along the minimum at its sound speed
+        assert np.all(ranking.reference_z_m[zero] == 30.0)
+        c30 = float(np.interp(30.0, ranking.grid_depth_m, ranking.reference_c_mps))
+        assert ranking.reference_r_m[zero] == pytest.approx(c30 * np.array(ICEX20_TIMEFRONTS_S), rel=1e-12)
+
+
+# A cast the property tests drew (tests/test_raytrace_properties.py): 1 m samples from 2 m at a 0.1 m/s resolution.
+GRAZING_CAST_C_MPS = np.round(np.array([
+    1432.9, 1433.2, 1433.2, 1433.6, 1433.7, 1433.9, 1434.0, 1434.2, 1434.3, 1434.5, 1434.6, 1434.7, 1434.8, 1434.9,
+    1435.0, 1435.0, 1435.2, 1435.3, 1435.2, 1435.4, 1435.4, 1435.4, 1435.5, 1435.5, 1435.5, 1435.5, 1435.5, 1435.5,
+    1435.5, 1435.3, 1435.4, 1435.4, 1435.4, 1435.3, 1435.2, 1435.1, 1435.1, 1435.0, 1435.0, 1434.8, 1434.7]) / 0.1) * 0.1
+
+
+@pytest.mark.parametrize("mode", ["thesis", "full"])
+def test_a_horizontal_ray_from_the_flat_surface_fill_is_an_answer_not_a_crash(eof_set, mode):
+    # From a 2 m source, in the flat 0-2 m surface fill, both tracers divided by zero on the 0 deg ray: the exact
+    # one by the zero range of its half-cycle, the thesis' Euler march by sin(theta) = 0 after a horizontal
+    # reflection left the ray a rounding error above the surface. The exact tracer's horizontal ray now stays in
+    # the flat layer at 2 m. The march, as published, then meets a reflection angle with |cos| > 1 (the original's
+    # "caught ray error", complex in MATLAB) on the cast itself: a RayTraceError, which the console reports.
+    depth = np.arange(2.0, 2.0 + GRAZING_CAST_C_MPS.size)
+    cast = Cast("grazing", None, None, None, depth, GRAZING_CAST_C_MPS, None, None, "SBE 19plus", "test")
+    gridded = preprocess(cast, eof_set.depth_m)
+    if mode == "thesis":
+        with pytest.raises(RayTraceError, match="with the euler tracer"):
+            rank(gridded, eof_set, mode=mode, config=RankConfig(source_depth_m=2.0))
+        return
+    ranking = rank(gridded, eof_set, mode=mode, config=RankConfig(source_depth_m=2.0))
+    assert len(ranking.rows) > 40 and all(math.isfinite(row.penalty) for row in ranking.rows)
+    assert np.all(ranking.reference_z_m[ICEX20_LAUNCH_ANGLES_DEG.index(0.0)] == 2.0)
+
+
+def test_a_cast_the_tracer_refuses_is_a_ray_trace_error_naming_the_depth(casts, eof_set):
+    # A bin that holds only Sea-Bird's bad flag (-9.99e-29) has no sound speed: the rank says so, it does not crash.
+    def change(depth, c):
+        c[np.floor(depth + 0.5) == 40] = -9.99e-29
+        return c
+
+    gridded = preprocess(_cast2_with(casts, change, "bad flag"), eof_set.depth_m)
+    with pytest.raises(RayTraceError, match=r"sound speed must be positive, min is -9.99e-29 m/s at 40 m"):
+        rank(gridded, eof_set, mode="full")
 
 
 def test_config_is_validated(cast2, eof_set):

@@ -54,9 +54,34 @@ NUM_RAY = 22
 # Below this sin(theta) a layer end counts as a turning point for `_span_misses_receivers` (far above round-off).
 _SAFE_SINE = 1e-4
 
+# Launch angles closer to horizontal than this (rad) are traced as the horizontal ray (`launch_parameter`).
+GRAZING_ANGLE_RAD = 1e-5
+
 # Constants of the layer below one half-cycle row, kept while consecutive points stay in it (`_locate_geometry`).
 LAYER_ROW, LAYER_Z, LAYER_C, LAYER_S, LAYER_X, LAYER_D, LAYER_DZ, LAYER_G, LAYER_P = range(9)
 NUM_LAYER = 9
+
+
+@njit(cache=True, nogil=True)
+def launch_parameter(theta0, c_source):
+    """The ray parameter p = cos(theta0) / c_source of a ray launched at theta0 (rad), with the small-angle rule.
+
+    Why the rule. A ray launched at theta0 turns where c = c_source / cos(theta0), only c_source theta0^2 / 2 above
+    the source's speed: for |theta0| below about 1e-7 rad that is within a few float64 ulps of c_source, and
+    whether the ray counts as horizontal (p c_source >= 1, `_sine` = 0) or as a ray of sin ~ 1.5e-8 depends on
+    how 1 / c_source rounds. Such a ray in a nearly flat layer (a 1e-9 m/s local minimum at the source) turns
+    over tens of km of range with its speed and angle known to a few ulps, and its travel time inside that arc
+    comes out wrong by tens of percent. So a launch within GRAZING_ANGLE_RAD (1e-5 rad, 0.00057 deg) of
+    horizontal is the horizontal ray: p is the smallest float with p c_source >= 1. It turns at the source towards
+    any lower sound speed beside it, or, with none (a local minimum, a flat layer, constant c), stays at the source
+    depth (`_horizontal_ray`). Above 1e-5 rad the turning offset is at least 3e5 ulps of c; the ICEX20 fans have
+    no ray below 2.9e-4 rad except the TDA's 0 deg ray, which is horizontal by this rule."""
+    if abs(theta0) >= GRAZING_ANGLE_RAD:
+        return math.cos(theta0) / c_source
+    p = 1.0 / c_source
+    while p * c_source < 1.0:
+        p = np.nextafter(p, np.inf)
+    return p
 
 
 @njit(cache=True, nogil=True)
@@ -110,17 +135,44 @@ def _segment_dxdp(p, x, s1, s2):
     return x / (p * s1 * s2)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _turns_at(p, c_node):
+    """Whether a ray of parameter p is horizontal (or would be evanescent) where the sound speed is c_node.
+
+    The same test as `_sine` returning 0, so that the nodes the cycle stops at are exactly the nodes whose sine is
+    0: testing c >= 1/p instead disagrees with it by a rounding of 1/p, and a ray horizontal at the source could
+    then cross a flat layer with sin = 0 at both ends (a 0/0 range)."""
+    return p * c_node >= 1.0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _turning_depth(z_a, c_a, z_b, c_b, near_is_a, p, inv_p):
+    """Depth where c reaches 1/p in the layer between nodes a and b (a above b), interpolated from node a as the
+    tracer always has; `near_is_a` says which node the ray is at (the other one it cannot enter). A ray already
+    horizontal at its node (the source on a local minimum, or beside a flat layer) turns right there: no
+    division by c_b - c_a, which is 0 for a flat layer. Otherwise 1/p lies between the two speeds up to rounding,
+    and the fraction is clamped to the layer."""
+    if _turns_at(p, c_a if near_is_a else c_b):
+        return z_a if near_is_a else z_b
+    fraction = (inv_p - c_a) / (c_b - c_a)
+    fraction = min(max(fraction, 0.0), 1.0)
+    return z_a + fraction * (z_b - z_a)
+
+
 @njit(cache=True, nogil=True)
-def _cycle_bounds(z, c, source_index, inv_p):
-    """Where the ray of ray parameter 1/inv_p turns: (top node, top depth, top is the surface, bottom node, bottom
-    depth, bottom is the seafloor). Upward from the source: the surface (node 0), or the layer where c reaches 1/p."""
+def _cycle_bounds(z, c, source_index, p, inv_p):
+    """Where the ray of ray parameter p (inv_p = 1/p) turns: (top node, top depth, top is the surface, bottom node,
+    bottom depth, bottom is the seafloor). Upward from the source: the surface (node 0), or the layer where c
+    reaches 1/p; likewise downward. A ray horizontal at the source with no lower speed on either side (a local
+    minimum, a flat layer, constant c) turns at the source on both sides: its half-cycle has no range, and
+    `evaluate_ray` takes it as the horizontal ray it is the limit of."""
     n = z.size
     top = source_index
     z_top = z[0]
     top_is_surface = True
     while top > 0:
-        if c[top - 1] >= inv_p:
-            z_top = z[top - 1] + (inv_p - c[top - 1]) / (c[top] - c[top - 1]) * (z[top] - z[top - 1])
+        if _turns_at(p, c[top - 1]):
+            z_top = _turning_depth(z[top - 1], c[top - 1], z[top], c[top], False, p, inv_p)
             top_is_surface = False
             break
         top -= 1
@@ -128,8 +180,8 @@ def _cycle_bounds(z, c, source_index, inv_p):
     z_bot = z[n - 1]
     bottom_is_seafloor = True
     while bottom < n - 1:
-        if c[bottom + 1] >= inv_p:
-            z_bot = z[bottom] + (inv_p - c[bottom]) / (c[bottom + 1] - c[bottom]) * (z[bottom + 1] - z[bottom])
+        if _turns_at(p, c[bottom + 1]):
+            z_bot = _turning_depth(z[bottom], c[bottom], z[bottom + 1], c[bottom + 1], True, p, inv_p)
             bottom_is_seafloor = False
             break
         bottom += 1
@@ -139,7 +191,7 @@ def _cycle_bounds(z, c, source_index, inv_p):
 @njit(cache=True, nogil=True)
 def half_cycle_rows(z, c, source_index, p):
     """The number of rows `build_half_cycle` writes for ray parameter p (without computing them)."""
-    top, _, top_is_surface, bottom, _, bottom_is_seafloor = _cycle_bounds(z, c, source_index, 1.0 / p)
+    top, _, top_is_surface, bottom, _, bottom_is_seafloor = _cycle_bounds(z, c, source_index, p, 1.0 / p)
     first_node = 1 if top_is_surface else top
     return 1 + max(bottom + 1 - first_node, 0) + (0 if bottom_is_seafloor else 1)
 
@@ -153,7 +205,7 @@ def build_half_cycle(z, c, source_index, p, table, rays, k):
     smallest sin|theta| of the rows).
     """
     inv_p = 1.0 / p
-    top, z_top, top_is_surface, bottom, z_bot, bottom_is_seafloor = _cycle_bounds(z, c, source_index, inv_p)
+    top, z_top, top_is_surface, bottom, z_bot, bottom_is_seafloor = _cycle_bounds(z, c, source_index, p, inv_p)
     # Interfaces strictly inside the cycle: below the top point down to the last node above the bottom point.
     first_node = 1 if top_is_surface else top
     rays[k, RAY_P] = p
@@ -429,13 +481,40 @@ def _path_at(table, base, rays, k, out, j):
 def evaluate_ray(z, c, table, rows, rays, k, ranges, out):
     """Where ray k (half-cycle in table[0:rows], constants rays[k]) is at each horizontal range (m): depth, travel
     time, arc length, dz/dp at fixed range, signed sin(theta) (positive = going down), sound speed and the four
-    event counts. Fills `out`."""
+    event counts. Fills `out`. A ray whose half-cycle has no range is the horizontal ray at the source
+    (`_horizontal_ray`)."""
+    if rays[k, RAY_HALF_X] <= 0.0:
+        _horizontal_ray(z, c, rays, k, rows, ranges, out)
+        return
     layer = np.full(NUM_LAYER, -1.0)
     for j in range(ranges.size):
         u, cycles, sign, row, dz, z_pt, dzdp, s, c_pt, g, p_loc, c_row, s_row = _point_at(z, c, table, 0, rows, rays,
                                                                                          k, ranges[j], layer)
         _store_point(out, j, rays, k, u, cycles, sign, row, dz, z_pt, dzdp, s, c_pt, g, p_loc, c_row, s_row)
         _path_at(table, 0, rays, k, out, j)
+
+
+@njit(cache=True, nogil=True)
+def _horizontal_ray(z, c, rays, k, rows, ranges, out):
+    """`evaluate_ray` for a ray launched horizontally where no lower sound speed lies on either side of the source:
+    on a local minimum, beside a flat layer, in constant c. Its half-cycle has no range (both turning points are
+    the source), so it cannot be unfolded; it is the limit of the rays launched at small angles, and that limit is
+    analytic. At a minimum they are ducted rays turning in the layer above and below, their turning depths
+    within O(theta0^2) of the source and their half-cycle O(theta0) long, so they tend to the horizontal line at
+    the source depth, travelled at the source's sound speed; in a flat layer the horizontal ray is straight
+    already. So at range r: depth z_s, time r / c_s, arc length r, no bounce, no turning point counted (their
+    count grows without bound in the limit, the events have no extent), dz/dp 0 (the tube of a caustic: such a
+    ray carries no beam, which is why `_ray_setup` leaves it out of the arrivals)."""
+    z_s, c_s = _row_zc(z, c, rays, k, rows, int(rays[k, RAY_SOURCE_ROW]))
+    for j in range(ranges.size):
+        out[j, :] = 0.0
+        out[j, OUT_Z] = z_s
+        out[j, OUT_TAU] = ranges[j] / c_s
+        out[j, OUT_ARC] = ranges[j]
+        out[j, OUT_C] = c_s
+        out[j, OUT_C_ROW] = c_s
+        out[j, OUT_ROW] = rays[k, RAY_SOURCE_ROW]
+        out[j, OUT_BRANCH] = 1.0
 
 
 @njit(cache=True, nogil=True)
@@ -459,7 +538,7 @@ def _ray_setup(z, c, source_index, theta0, bottom_c, bottom_atten, bottom_densit
     """Tabulate the half-cycle of the ray launched at theta0 (rad) into table[0:] and its constants into rays[k],
     with the bottom reflection loss. c_min: the slowest sound speed of the water column. Returns (rows written,
     whether the ray goes anywhere)."""
-    p = math.cos(theta0) / c[source_index]
+    p = launch_parameter(theta0, c[source_index])
     rows, source_row, s_min = build_half_cycle(z, c, source_index, p, table, rays, k)
     if table[rows - 1, COL_X] <= 0.0:
         return rows, False
@@ -503,7 +582,7 @@ def build_ray_tables(z, c, source_index, angles_rad, bottom_c, bottom_atten, bot
     n_rays = angles_rad.size
     p = np.empty(n_rays)
     for i in range(n_rays):
-        p[i] = math.cos(angles_rad[i]) / c[source_index]  # as _ray_setup computes it
+        p[i] = launch_parameter(angles_rad[i], c[source_index])  # as _ray_setup computes it
     owner = _first_with_same_p(p)
     counts = np.zeros(n_rays, dtype=np.int64)
     offsets = np.zeros(n_rays, dtype=np.int64)
@@ -660,6 +739,11 @@ def _add_beam(i, j, table, base, rays, k, range_m, dzdtheta, tube, sigma, reach,
         if abs(offset) > reach:
             continue
         a = base_amp * math.exp(-0.5 * (offset / sigma) ** 2)
+        if not a > 0.0:
+            # Underflowed to 0 (thousands of bottom bounces of a near-vertical ray): it adds nothing, and an arrival
+            # made only of such contributions would have no mean delay (0/0). A contribution of any amplitude
+            # the sums can hold is kept, so every ICEX20 arrival is unchanged.
+            continue
         tau = out[j, OUT_TAU]
         if delay_order >= 1:
             tau += offset * dtau_dz
@@ -811,7 +895,7 @@ def trace_positions(z, c, source_index, angles_rad, ranges, out_all):
     rays = np.zeros((1, NUM_RAY))
     for i in range(angles_rad.size):
         theta0 = angles_rad[i]
-        p = math.cos(theta0) / c[source_index]
+        p = launch_parameter(theta0, c[source_index])
         rows, source_row, _ = build_half_cycle(z, c, source_index, p, table, rays, 0)
         ray_constants(table, rows, source_row, theta0, rays, 0)
         evaluate_ray(z, c, table, rows, rays, 0, ranges, out_all[i])
@@ -822,9 +906,14 @@ def range_at_time(z, c, source_index, theta0, times, out_ranges):
     """Horizontal range (m) a ray has reached at each travel time, by bisection on the exact tau(range)."""
     table = np.empty((z.size + 2, NUM_COLS))
     rays = np.zeros((1, NUM_RAY))
-    p = math.cos(theta0) / c[source_index]
+    p = launch_parameter(theta0, c[source_index])
     rows, source_row, _ = build_half_cycle(z, c, source_index, p, table, rays, 0)
     ray_constants(table, rows, source_row, theta0, rays, 0)
+    if rays[0, RAY_HALF_X] <= 0.0:  # the horizontal ray at the source (`_horizontal_ray`): r = c_s t exactly
+        c_s = _row_zc(z, c, rays, 0, rows, source_row)[1]
+        for k in range(times.size):
+            out_ranges[k] = max(times[k], 0.0) * c_s
+        return
     one = np.empty((1, NUM_OUT))
     at = np.empty(1)
     for k in range(times.size):
