@@ -9,7 +9,9 @@ Runs the scenario for --minutes simulated minutes at --speed and prints:
 - timing fidelity at the vehicle: the OWTT its host computes (the cycle init's $CACST TOA minus the BeaconPing's
   transmit time) against the true travel time of the timed arrival.
 
-Run: .venv/bin/python bench/bench_hwsim.py [--minutes 60] [--speed 60] [--perfect-channel]
+Run: .venv/bin/python bench/bench_hwsim.py [--minutes 60] [--speed 60] [--perfect-channel] [--scenario FILE]
+(default scenario: icex20.toml; `--scenario firmware_configs/scenarios/icex20_demo.toml` is the demo network, whose
+truth ocean is the twin of hwsim/twin.py)
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ SCENARIO = Path(__file__).resolve().parents[1] / "firmware_configs" / "scenarios
 
 
 def _run(args, truth_path: Path):
-    sim = Simulator(load_scenario(SCENARIO), speed=args.speed, seed=args.seed, truth_path=truth_path,
+    sim = Simulator(load_scenario(args.scenario), speed=args.speed, seed=args.seed, truth_path=truth_path,
                     perfect_channel=args.perfect_channel)
     port = serial.Serial(sim.port_map()["vehicle"]["link"], 19200, timeout=0.05)
     cpu0, wall0 = time.process_time(), time.monotonic()
@@ -71,6 +73,7 @@ def main() -> None:
     parser.add_argument("--speed", type=float, default=60.0)
     parser.add_argument("--seed", type=int, default=7)
     parser.add_argument("--perfect-channel", action="store_true")
+    parser.add_argument("--scenario", default=str(SCENARIO), help="scenario TOML (default: icex20.toml)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as folder:
         truth_path = Path(folder) / "truth.jsonl"

@@ -48,6 +48,8 @@ class BeaconAutopilot:
                 self.sent += frame == 1
 
     def _ping_payload(self, tx_time: float) -> bytes:
-        x, y = self.node.spec.position(tx_time - self.sim.scenario.start_epoch_s)
+        # Its GPS position (with the twin's GPS error, if the scenario has a twin), as a buoy's host broadcasts it.
+        x, y = self.sim.reported_position(self.node.spec.name, tx_time,
+                                          self.node.spec.position(tx_time - self.sim.scenario.start_epoch_s))
         return self.sim.codec.encode("BeaconPing", {"beacon_id": self.node.spec.modem_id, "x": round(x, 1), "y": round(y, 1),
                                                     "depth": self.node.spec.tx_depth_m, "time": tx_time})

@@ -121,8 +121,10 @@ class AcousticChannel:
             self.cache_hits += 1
         return cached
 
-    def trace(self, tx_xy, tx_depth_m: float, rx_xy, rx_depth_m: float) -> Multipath | None:
-        """All eigenrays from a source at `tx_xy`, `tx_depth_m` to a receiver; None in a shadow zone."""
+    def trace(self, tx_xy, tx_depth_m: float, rx_xy, rx_depth_m: float, t_s: float | None = None, link=None) -> Multipath | None:
+        """All eigenrays from a source at `tx_xy`, `tx_depth_m` to a receiver; None in a shadow zone. The ocean is
+        frozen and range-independent here, so the packet's time `t_s` and its `link` (tx, rx node names) do not
+        matter; the twin's channel (twin.py) uses them."""
         range_m = max(math.hypot(rx_xy[0] - tx_xy[0], rx_xy[1] - tx_xy[1]), 1.0)
         centre, arrivals, slowness = self._arrivals(tx_depth_m, rx_depth_m, range_m)
         if len(arrivals) == 0:

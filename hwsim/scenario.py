@@ -172,6 +172,7 @@ class Scenario:
     nodes: tuple
     faults: FaultSpec
     links: tuple = ()  # LinkSpec
+    twin: object = None  # twin.TwinSpec: the truth ocean and the field's errors ([twin]); None: the [ocean] profile, frozen
 
     def excess_loss_db(self, tx: str, rx: str) -> float:
         for link in self.links:
@@ -349,7 +350,10 @@ def load_scenario(path: str | Path, faults_override: dict | None = None) -> Scen
     faults = _dataclass_from(FaultSpec, fault_raw, str(path), "faults")
     _check_faults(faults, nodes, str(path))
     links = tuple(_link(entry, i, nodes, str(path)) for i, entry in enumerate(raw.get("link", [])))
-    return Scenario(str(raw.get("name", path.stem)), str(path), start, modem, ocean, channel, schedule, nodes, faults, links)
+    from .twin import parse_twin_spec  # twin.py needs ChannelSpec from here
+
+    twin = parse_twin_spec(raw.get("twin"), str(path))
+    return Scenario(str(raw.get("name", path.stem)), str(path), start, modem, ocean, channel, schedule, nodes, faults, links, twin)
 
 
 def _check_faults(faults: FaultSpec, nodes: tuple, path: str) -> None:

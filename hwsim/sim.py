@@ -156,9 +156,23 @@ class Simulator:
             start_epoch_s = min(_epoch(e.utc_time) for e in self.replay_events) - 5.0
         self.clock = SimClock(start_epoch_s if start_epoch_s is not None else scenario.start_epoch_s, speed)
         medium = truth_medium(scenario, self.data_dir)
+        # The twin (scenario [twin], hwsim/twin.py): a truth ocean that varies, BELLHOP-compatible arrivals, GPS error
+        # and drift, element depth offsets. Replay mode keeps the recorded acoustics and the frozen profile.
+        self.twin = None
+        if scenario.twin is not None and self.replay_events is None:
+            from .twin import make_twin, record_tracks, with_record_drift
+
+            if scenario.twin.drift_from_record:
+                events = read_modem_events(self.data_dir / "modem_events.csv")
+                scenario = self.scenario = with_record_drift(scenario, record_tracks(events, scenario.twin.drift_window_s))
+            self.twin = make_twin(scenario, self.data_dir, seed)
         # In replay the recorded receptions are the acoustics; the model only supplies their SNR (coarser range bins:
         # no delay is taken from it).
         self.channel = AcousticChannel(medium, scenario.channel) if self.replay_events is None else None
+        if self.twin is not None:
+            from .twin import TwinChannel
+
+            self.channel = TwinChannel(self.twin, scenario.channel)
         self.replay_channel = AcousticChannel(medium, scenario.channel, range_bin_m=10.0) if self.replay_events is not None else None
         self.own_run_dir = run_dir is None  # a folder of our own is removed on close, truth file and all
         self.run_dir = Path(run_dir) if run_dir else Path(tempfile.mkdtemp(prefix="vo-hwsim-"))
@@ -247,10 +261,11 @@ class Simulator:
         t = self._elapsed(packet.tx_time)
         rx = node.spec
         rx_xy = rx.position(t)
-        multipath = self.channel.trace(tx_xy, source.tx_depth_m, rx_xy, rx.rx_depth_m)
+        link = (source.name, rx.name)
+        multipath = self.channel.trace(tx_xy, source.tx_depth_m, rx_xy, rx.rx_depth_m, t_s=packet.tx_time, link=link)
         if multipath is not None and node.moving:  # where the receiver is when the packet reaches it
             rx_xy = rx.position(t + multipath.first_delay_s)
-            multipath = self.channel.trace(tx_xy, source.tx_depth_m, rx_xy, rx.rx_depth_m)
+            multipath = self.channel.trace(tx_xy, source.tx_depth_m, rx_xy, rx.rx_depth_m, t_s=packet.tx_time, link=link)
         if multipath is None:
             self._record(tx_id, packet, source.name, rx.name, "missed", "no_path", tx_xy, rx_xy, source, rx)
             return
@@ -333,7 +348,7 @@ class Simulator:
             spec = node.spec
             entry = dict(name=spec.name, modem_id=spec.modem_id, role=spec.role, tx_depth_m=spec.tx_depth_m, rx_depth_m=spec.rx_depth_m,
                          fixed=not node.moving, slot=spec.slot, transponder_channel=spec.transponder_channel)
-            if not node.moving:
+            if not node.moving or spec.role != "vehicle":  # a drifting buoy: where it was at the start
                 entry |= dict(x_m=spec.track_x_m[0], y_m=spec.track_y_m[0])
             if spec.name in self.dead_reckoning_sockets:
                 entry["dead_reckoning"] = dataclasses.asdict(spec.dead_reckoning or DeadReckoningSpec())
@@ -343,7 +358,25 @@ class Simulator:
                          scenario_path=str(Path(self.scenario.path).resolve()), mode="replay" if self.replay_events is not None else "channel",
                          perfect_channel=self.perfect_channel, seed=self.seed, speed=self.speed,
                          start_utc=start.isoformat().replace("+00:00", "Z"), start_s=self.clock.start, track_interval_s=self.track_interval_s,
-                         channel=dataclasses.asdict(self.scenario.channel), nodes=nodes)
+                         channel=dataclasses.asdict(self.scenario.channel), nodes=nodes, truth_ocean=self.truth_ocean())
+
+    def truth_ocean(self) -> dict:
+        """What the truth ocean is (the truth header's `truth_ocean`): the twin's description, or the frozen profile."""
+        if self.twin is not None:
+            return self.twin.describe()
+        ocean = self.scenario.ocean
+        if ocean.ctd_cast is not None:
+            return {"kind": "ctd_cast", "cast": ocean.ctd_cast, "frozen": True}
+        return {"kind": "vo_file" if ocean.vo_file else "profile_csv", "file": ocean.vo_file or ocean.profile_csv,
+                "weights": list(ocean.weights) if ocean.weights else None, "frozen": True}
+
+    def reported_position(self, name: str, t_s: float, xy: tuple[float, float]) -> tuple[float, float]:
+        """Where a node's GPS says it is at `t_s` (its true position `xy` plus the twin's GPS error; exact without a
+        twin): what a beacon broadcasts in its BeaconPing."""
+        if self.twin is None:
+            return xy
+        east, north = self.twin.gps.error_m(name, t_s)
+        return xy[0] + east, xy[1] + north
 
     def _track(self) -> None:
         now = self.now()
