@@ -27,15 +27,43 @@ def _cmd_replay(args) -> int:
             print(f"vo replay: error: unknown {what} {sorted(unknown)}; choose from {', '.join(allowed)}", file=sys.stderr)
             return 2
     data = _data_dir(args)
-    events = replay.load_events(data)
+    from onboard import FieldDataError
+
+    try:
+        # Any file with the record's columns: the record itself, or a re-simulated one (vo hwsim --resimulate).
+        events = replay.read_events(Path(args.events)) if args.events else replay.load_events(data)
+    except FieldDataError as exc:
+        print(f"vo replay: error: {exc}", file=sys.stderr)
+        return 2
     if args.limit:
         events = [e for e in events if e.owtt_s <= args.max_owtt][: args.limit]
     oceans = replay.icex20_oceans(data)
+    progress = not args.quiet and sys.stderr.isatty() or args.progress
     results = replay.run_replay(
         events, oceans, seeds=args.seeds, profiles=args.profiles, max_owtt_s=args.max_owtt,
-        workers=args.workers, progress=not args.quiet and sys.stderr.isatty() or args.progress, arrivals=args.arrivals,
+        workers=args.workers, progress=progress, arrivals=args.arrivals,
     )
     stats = replay.summarize(results)
+    if args.beside_field:
+        if not args.events:
+            print("vo replay: error: --beside-field compares an --events FILE with the record; give --events", file=sys.stderr)
+            return 2
+        # The same events on both sides: those the record keeps (its OWTT <= max: the field's bottom bounces stay out
+        # even where the file's simulated OWTT is short).
+        record = [e for e in replay.load_events(data) if e.owtt_s <= args.max_owtt]
+        kept = {e.event for e in record}
+        events = [e for e in events if e.event in kept]
+        results = replay.run_replay(events, oceans, seeds=args.seeds, profiles=args.profiles, max_owtt_s=args.max_owtt,
+                                    workers=args.workers, progress=progress, arrivals=args.arrivals)
+        stats = replay.summarize(results)
+        chosen = {e.event for e in events}
+        record = [e for e in record if e.event in chosen]
+        field_stats = replay.summarize(replay.run_replay(
+            record, oceans, seeds=("gps",), profiles=args.profiles, max_owtt_s=args.max_owtt, workers=args.workers,
+            progress=progress, arrivals=args.arrivals))
+        text, inside = replay.format_beside(stats, field_stats, args.band)
+        print(text)
+        return 0 if inside else 1
     if args.csv:
         replay.write_csv(results, Path(args.csv))
     if args.plot:
@@ -211,6 +239,29 @@ def _cmd_nmea_check(args) -> int:
     return 1 if counts["error"] else 0
 
 
+def _hwsim_resimulate(args) -> int:
+    """`vo hwsim --resimulate EVENTS --out SIM.csv`: every recorded event again through the scenario's twin."""
+    from hwsim.errors import ScenarioError
+    from hwsim.resimulate import ResimulateError, resimulate
+    from hwsim.scenario import load_scenario
+    from onboard import FieldDataError
+
+    if not args.out:
+        args.parser.error("argument --resimulate: needs --out SIM.csv")
+    scenario_path = args.scenario or str(Path(__file__).resolve().parent / "firmware_configs" / "scenarios" / "icex20_demo.toml")
+    try:
+        scenario = load_scenario(scenario_path)
+        counts = resimulate(scenario, Path(args.resimulate), Path(args.out), _data_dir(args), seed=args.seed,
+                            progress=lambda done, total: print(f"\rresimulate: {done}/{total} events", end="", file=sys.stderr, flush=True))
+    except (ScenarioError, ResimulateError, FieldDataError, OSError) as exc:
+        print(f"\nvo hwsim: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"\nresimulated {counts['events']} events of {args.resimulate} through the twin of {scenario.name} (seed {args.seed}):"
+          f" {counts['first']} timed on the first arrival above threshold, {counts['strongest']} on the strongest (none cleared it);"
+          f" {counts['table_builds']} truth tables, {counts['table_cpu_s']} CPU s -> {args.out}")
+    return 0
+
+
 def _cmd_hwsim(args) -> int:
     import signal
 
@@ -218,6 +269,8 @@ def _cmd_hwsim(args) -> int:
     from hwsim.scenario import load_scenario
     from hwsim.sim import Simulator
 
+    if args.resimulate:
+        return _hwsim_resimulate(args)
     if args.list_nodes:
         try:
             print(_hwsim_node_table(load_scenario(args.list_nodes)))
@@ -574,6 +627,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", help="draw range error against OWTT into this PNG (needs matplotlib)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--progress", action="store_true", help="progress line even when stderr is not a terminal")
+    p.add_argument("--events", help="score this events CSV (the record's columns, e.g. from vo hwsim --resimulate) instead of the record")
+    p.add_argument("--beside-field", action="store_true",
+                   help="with --events: score the record's same events too and print both side by side (exit 1 outside --band)")
+    p.add_argument("--band", type=float, default=1.33, help="--beside-field: NBC p25/median/p75 must agree within this factor")
     p.set_defaults(func=_cmd_replay)
 
     p = sub.add_parser("gvel", help="one OWTT to range with the ray-traced group velocity (MBC and NBC)")
@@ -622,6 +679,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a channel that never fails: every packet with an eigenray is detected and decodes")
     p.add_argument("--banner-on-open", action="store_true", help="replay the $CAREV boot banner when a client opens a port")
     p.add_argument("--replay", help="deliver the receptions of modem_events.csv instead of computing the channel")
+    p.add_argument("--resimulate", metavar="EVENTS", help="re-simulate every event of EVENTS (modem_events.csv) through the"
+                   " scenario's twin (default scenario: icex20_demo.toml) and write them to --out (no ptys)")
+    p.add_argument("--out", help="--resimulate: the CSV to write (the record's columns, then truth columns)")
     p.add_argument("--data", help="ICEX20 data folder (default: $VO_DATA_DIR or ../shared/data/icex20)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random stream (channel, faults)")
     p.add_argument("--drop-bytes", type=_PROBABILITY, help="fault: probability of dropping each byte to the host")

@@ -357,7 +357,38 @@ def load_events(data_dir: Path) -> list[ModemEvent]:
     return read_modem_events(data_dir / icex20.MODEM_EVENTS_FILE)
 
 
+def read_events(path: Path) -> list[ModemEvent]:
+    """Any events CSV with the record's columns (extra columns, such as a re-simulated file's truth, are ignored)."""
+    return read_modem_events(path)
+
+
+def format_beside(sim_stats: list[dict], field_stats: list[dict], band: float = 1.33) -> tuple[str, bool]:
+    """A file's |range error| quartiles beside the record's for the same events (GPS seed), per arrivals mode,
+    profile and criterion, with the ratio file / record; NBC p25, median and p75 must lie within a factor `band`.
+    Returns the text and whether every NBC quartile is inside the band."""
+    lines = [f"|range error| (m), GPS seed: this file beside the record's same events (NBC quartiles within x{band:g})",
+             f"{'arrivals':<8} {'profile':<9} {'crit':<4} {'n':>5} {'p25':>13} {'median':>13} {'p75':>13}   ratio p25/med/p75"]
+    inside = True
+    by_key = {(r["arrivals"], r["seed"], r["profile"], r["criterion"]): r for r in field_stats}
+    for r in sim_stats:
+        if r["seed"] != "gps":
+            continue
+        f = by_key.get((r["arrivals"], "gps", r["profile"], r["criterion"]))
+        if f is None:
+            continue
+        ratios = [r[k] / f[k] if f[k] > 0 else float("inf") for k in ("p25", "median", "p75")]
+        ok = all(1.0 / band <= x <= band for x in ratios)
+        if r["criterion"] == "nbc":
+            inside &= ok
+        cells = "".join(f" {r[k]:>5.2f} / {f[k]:>5.2f}" for k in ("p25", "median", "p75"))
+        flag = ("in band" if ok else "OUTSIDE") if r["criterion"] == "nbc" else "(not banded)"
+        lines.append(f"{r['arrivals']:<8} {r['profile']:<9} {r['criterion']:<4} {r['n']:>5}{cells}   "
+                     + "/".join(f"{x:.2f}" for x in ratios) + f"  {flag}")
+    lines.append("(each cell: this file / the record)")
+    return "\n".join(lines), inside
+
+
 __all__ = [
     "ReplayResult", "ARRIVAL_MODES", "ARRIVAL_CHOICES", "mode_config", "icex20_oceans", "plan_runs", "run_replay", "summarize", "recorded_insitu_stats",
-    "format_tables", "format_anomaly", "write_csv", "stats_json", "load_events", "abs_error_stats",
+    "format_tables", "format_anomaly", "write_csv", "stats_json", "load_events", "abs_error_stats", "read_events", "format_beside",
 ]
