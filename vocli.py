@@ -724,7 +724,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, default=10.0, help="simulated seconds per wall second")
     p.add_argument("--minutes", type=float, default=30.0, help="simulated minutes")
     p.add_argument("--update-at", type=float, default=8.0, help="simulated minute at which the operator sends weights")
-    p.add_argument("--cast", type=int, default=6, help="CTD cast of the truth ocean (and of the operator's fit)")
+    p.add_argument("--cast", type=int, default=None,
+                   help="the operator's CTD cast (default: on the twin the last cast before the run, cast 5; with --truth cast N, N)")
+    p.add_argument("--truth", nargs="+", default=["twin"], metavar="twin|cast N",
+                   help="the truth ocean: 'twin' (default, hwsim/twin.py) or 'cast N' (the frozen single cast N, labelled as such)")
     p.add_argument("--out", default="out", help="folder for the figure and the run's files")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--no-dead-reckoning", action="store_true",

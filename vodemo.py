@@ -1,8 +1,11 @@
 """`vo demo`: the whole system on the ICEX20 scenario, as on the ice: three programs joined by ptys, scored on truth.
 
-It starts `vo hwsim` (the ICEX20 network, truth ocean = a real CTD cast), `vo onboard` on the vehicle's pty (on the
-EOF set's baseline profile) and, a few simulated minutes in, `vo topside --script` on the topside pty, which fits the
-cast, ranks, chooses rank 1 and sends it with an authentication tag. When the run ends it reads hwsim's truth file
+It starts `vo hwsim` (the ICEX20 network; by default its truth is the twin of hwsim/twin.py: the ICEX20 casts varying
+in time and range, internal waves, BELLHOP-compatible arrivals, GPS error and drift; `--truth cast N` keeps the old
+frozen single cast, labelled as such), `vo onboard` on the vehicle's pty (on the EOF set's baseline profile) and, a
+few simulated minutes in, `vo topside --script` on the topside pty, which fits the operator's cast (on the twin: the
+last cast taken before the run, hours old, never the truth itself), ranks, chooses rank 1 and sends it with an
+authentication tag. When the run ends it reads hwsim's truth file
 and the daemon's log (through `vo log export`) and scores: ranges against the true ranges per beacon before and
 after the update, the position error over time, the fallbacks, and the same for a vehicle that turns travel times
 into ranges with a fixed 1440 m/s (`vo log replay --sound-speed 1440`). It imports none of the three programs, so a
@@ -20,6 +23,9 @@ import signal
 import subprocess
 import sys
 import time
+import csv
+import datetime as dt
+import socket
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,7 +48,9 @@ class DemoPlan:
     speed: float = 10.0  # simulated seconds per wall second (faster, and hwsim falls behind its clock while tracing)
     minutes: float = 30.0  # simulated run length
     update_at_min: float = 8.0  # when the operator sends the fitted weights
-    cast: int = 6  # the truth ocean's CTD cast, fitted by the operator
+    cast: int | None = None  # the operator's CTD cast (None: the last one taken before the run starts)
+    truth_cast: int | None = None  # None: the twin; N: the frozen single-cast truth of CTD cast N (the old inverse crime)
+    operator_cast_age_h: float | None = None  # how old the operator's cast is at the start (the twin)
     converge_min: float = 3.0  # after the update, time allowed for navigation to settle before scoring "after"
     dead_reckoning: bool = True  # hwsim's simulated DVL/INS feeds the daemon's navigation socket
 
@@ -59,6 +67,137 @@ def _wait_for(path: Path, timeout_s: float, proc: subprocess.Popen, what: str) -
         if time.monotonic() > end:
             raise DemoError(f"{what} did not write {path} within {timeout_s:.0f} s")
         time.sleep(0.05)
+
+
+AKDT_UTC_OFFSET_S = -8 * 3600.0  # the casts' local times (ctd_casts.csv) are AKDT
+
+
+def _data_dir() -> Path:
+    env = os.environ.get("VO_DATA_DIR")
+    return Path(env) if env else ROOT / "onboard" / "data" / "icex20"
+
+
+def cast_times_utc_s() -> dict[int, float]:
+    """Each ICEX20 cast's time (POSIX s), from ctd_casts.csv (the demo imports no program: read here)."""
+    times: dict[int, float] = {}
+    with (_data_dir() / "ctd_casts.csv").open(newline="") as handle:
+        for row in csv.DictReader(handle):
+            number = int(float(row["cast"]))
+            if number not in times:
+                local = dt.datetime.fromisoformat(row["local_time_akt"]).replace(tzinfo=dt.timezone.utc)
+                times[number] = local.timestamp() - AKDT_UTC_OFFSET_S
+    return times
+
+
+def scenario_start_utc_s() -> float:
+    """The demo scenario's start (its own start_utc, else its base's)."""
+    path = SCENARIO
+    for _ in range(4):
+        raw = tomllib.loads(path.read_text())
+        if "start_utc" in raw:
+            return dt.datetime.fromisoformat(str(raw["start_utc"]).replace("Z", "+00:00")).timestamp()
+        path = path.parent / raw["base"]
+    raise DemoError(f"{SCENARIO}: no start_utc")
+
+
+def operator_cast(start_utc_s: float) -> tuple[int, float]:
+    """The operator's cast on the twin: the last cast (of those reaching below the duct, 2-10) taken before the run,
+    and its age at the start in hours."""
+    before = {n: t for n, t in cast_times_utc_s().items() if t <= start_utc_s and n >= 2}
+    if not before:
+        raise DemoError("no ICEX20 cast was taken before the demo's start: give --cast N")
+    number = max(before, key=before.get)
+    return number, (start_utc_s - before[number]) / 3600.0
+
+
+def _scenario_for(plan: DemoPlan, run: Path) -> Path:
+    """The twin's scenario, or (--truth cast N) a variant of it with the frozen cast N and the twin off."""
+    if plan.truth_cast is None:
+        return SCENARIO
+    path = run / "scenario_frozen.toml"
+    path.write_text(f'# Written by vo demo --truth cast {plan.truth_cast}: the frozen single-cast truth.\n'
+                    f'base = "{SCENARIO}"\nname = "icex20-demo-frozen-cast-{plan.truth_cast}"\n\n'
+                    f'[ocean]\nctd_cast = {plan.truth_cast}\nbottom_depth_m = 2680.0\ninterpolation = "spline"\n\n'
+                    '[twin]\nenabled = false\n')
+    return path
+
+
+class _Progress:
+    """What the run is doing, once a simulated minute: the vehicle's travel times (hwsim's truth file) and ranges
+    (the daemon's navigation socket, read as the autonomy would)."""
+
+    def __init__(self, run: Path, log, start_s: float, speed: float, wall_start_s: float):
+        self.run, self.log, self.start_s, self.speed, self.wall_start_s = run, log, start_s, speed, wall_start_s
+        self.truth_offset, self.owtts, self.ranges, self.navs = 0, 0, 0, 0
+        self.errors: list[float] = []
+        self.sock: socket.socket | None = None
+        self.buffer = b""
+        self.shown = -1
+
+    def _read_truth(self) -> None:
+        path = self.run / "truth.jsonl"
+        if not path.exists():
+            return
+        with path.open("rb") as handle:
+            handle.seek(self.truth_offset)
+            data = handle.read()
+        cut = data.rfind(b"\n") + 1
+        self.truth_offset += cut
+        for line in data[:cut].splitlines():
+            if b"reception" not in line:
+                continue
+            try:
+                record = json.loads(line)
+            except ValueError:
+                continue
+            if (record.get("type"), record.get("rx_node"), record.get("kind"), record.get("fate")) == ("reception", "vehicle", "cycle_init", "detected"):
+                self.owtts += 1
+
+    def _read_socket(self) -> None:
+        if self.sock is None:
+            path = self.run / "nav.sock"
+            if not path.exists():
+                return
+            try:
+                sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+                sock.connect(str(path))
+                sock.setblocking(False)
+                self.sock = sock
+            except OSError:
+                return
+        try:
+            while True:
+                chunk = self.sock.recv(65536)
+                if not chunk:
+                    break
+                self.buffer += chunk
+        except (BlockingIOError, InterruptedError):
+            pass
+        except OSError:
+            self.sock = None
+        *lines, self.buffer = self.buffer.split(b"\n")
+        for line in lines:
+            try:
+                record = json.loads(line)
+            except ValueError:
+                continue
+            kind = record.get("type")
+            self.ranges += kind == "range"
+            self.navs += kind == "nav"
+
+    def poll(self, note: str = "") -> None:
+        minute = int((time.time() - self.wall_start_s) * self.speed / 60.0)
+        if minute <= self.shown:
+            return
+        self.shown = minute
+        self._read_truth()
+        self._read_socket()
+        self.log(f"  simulated minute {minute:>3}: {self.owtts} beacon pings heard by the vehicle, {self.ranges} ranges,"
+                 f" {self.navs} position fixes{note}")
+
+    def close(self) -> None:
+        if self.sock is not None:
+            self.sock.close()
 
 
 def _vehicle_config(run: Path, device: str, topside_id: int, scenario: dict) -> Path:
@@ -127,10 +266,13 @@ def run_programs(plan: DemoPlan, run: Path, log=print) -> dict:
     procs = {}
     out = {name: open(run / f"{name}.log", "w") for name in ("hwsim", "onboard", "topside")}
     try:
-        log(f"hwsim: ICEX20 network, truth = CTD cast {plan.cast}, x{plan.speed:g}, {plan.minutes:g} simulated min"
+        truth = (f"the twin (casts in time and range, internal waves, GPS error and drift); the operator fits cast {plan.cast}"
+                 if plan.truth_cast is None else
+                 f"CTD cast {plan.truth_cast}, frozen and range-independent (the operator fits cast {plan.cast}: an inverse crime if the same)")
+        log(f"hwsim: ICEX20 network, truth = {truth}, x{plan.speed:g}, {plan.minutes:g} simulated min"
             + (", the vehicle's DVL/INS velocity on the daemon's navigation socket" if plan.dead_reckoning else ""))
         procs["hwsim"] = subprocess.Popen(
-            _vo("hwsim", "--scenario", SCENARIO, "--speed", plan.speed, "--duration", duration_s, "--run-dir", run / "hwsim",
+            _vo("hwsim", "--scenario", _scenario_for(plan, run), "--speed", plan.speed, "--duration", duration_s, "--run-dir", run / "hwsim",
                 "--map", run / "ports.json", "--truth", run / "truth.jsonl",
                 *(("--dead-reckoning", f"vehicle={run / 'nav.sock'}") if plan.dead_reckoning else ())),
             cwd=ROOT, stdout=out["hwsim"], stderr=subprocess.STDOUT)
@@ -145,8 +287,10 @@ def run_programs(plan: DemoPlan, run: Path, log=print) -> dict:
                                             stderr=subprocess.STDOUT)
         # Simulation time = start_s + speed * (wall - wall_start_s) (hwsim's ports.json).
         update_wall = document["wall_start_s"] + plan.update_at_min * 60.0 / plan.speed
+        meter = _Progress(run, log, document["start_s"], plan.speed, document["wall_start_s"])
         while time.time() < update_wall:
             _check_alive(procs)
+            meter.poll()
             time.sleep(0.1)
         script = run / "operator.vo"
         script.write_text(f"cast {plan.cast}\nrank\nchoose 1\nsend\n")
@@ -162,9 +306,14 @@ def run_programs(plan: DemoPlan, run: Path, log=print) -> dict:
         out["topside"].write(topside_run.stderr)
         if topside_run.returncode != 0:
             log(f"topside exited with status {topside_run.returncode}: {topside_run.stderr.strip()[-500:]}")
+        answer = _topside_result(topside_run.stdout)
+        log(f"topside: the update was {'accepted' if answer['applied'] else 'not accepted'} ({answer['result'] or 'no answer'})")
         while procs["hwsim"].poll() is None:
             _check_alive({k: v for k, v in procs.items() if k != "hwsim"})
+            meter.poll()
             time.sleep(0.2)
+        meter.poll()
+        meter.close()
         _terminate(procs["onboard"])
         return {"topside_stdout": topside_run.stdout, "topside_status": topside_run.returncode}
     finally:
@@ -322,6 +471,7 @@ def summarize(plan: DemoPlan, truth: dict, daemon: dict, naive: dict, update: di
         "dead_reckoning": next((n.get("dead_reckoning") for n in truth["header"]["nodes"] if n["name"] == "vehicle"), None),
         "velocities_in": counts["velocities"],
         "plan": vars(plan),
+        "truth_ocean": truth["header"].get("truth_ocean"),
     }
 
 
@@ -339,9 +489,20 @@ def _dead_reckoning_line(s: dict) -> str:
 
 def format_summary(s: dict) -> str:
     u = s["update"]
+    plan = s["plan"]
+    ocean = s.get("truth_ocean") or {}
+    if ocean.get("kind") == "twin":
+        truth = (f"the twin: casts {ocean['casts'][0]}-{ocean['casts'][-1]} in time, carried at {ocean['advection_speed_mps']:g} m/s"
+                 f" (range-dependent), internal waves {ocean['internal_wave_rms_mps']:g} m/s rms, {ocean['arrivals']},"
+                 f" GPS error {ocean['gps_sigma_m'][0]:g}/{ocean['gps_sigma_m'][1]:g} m (camp"
+                 f" {ocean['camp_gps_sigma_m'][0]:g}/{ocean['camp_gps_sigma_m'][1]:g} m), element depths +-{ocean['depth_error_sigma_m']:g} m")
+    else:
+        truth = (f"CTD cast {ocean.get('cast', plan.get('truth_cast'))}, FROZEN and range-independent, traced by the vehicle's own"
+                 " tracer (a self-consistent case: not a vehicle's error)")
     lines = [
-        "Virtual Ocean demo: ICEX20 network in hwsim, truth = CTD cast {cast}; the vehicle starts on the baseline profile"
-        .format(cast=s["plan"]["cast"]),
+        "Virtual Ocean demo: ICEX20 network in hwsim; the vehicle starts on the baseline profile",
+        f"  truth: {truth}",
+        f"  operator: fits CTD cast {plan['cast']}" + (f", taken {plan['operator_cast_age_h']:.1f} h before the run" if plan.get("operator_cast_age_h") is not None else ""),
         f"  update: {'applied' if u['applied'] else 'NOT applied'} ({u['result'] or 'no answer'}), sequence {u['sequence']}",
         f"  {s['owtts']} travel times -> {s['ranges_out']} ranges, {s['fallbacks']} fallbacks",
         _dead_reckoning_line(s),
@@ -364,10 +525,8 @@ def format_summary(s: dict) -> str:
         f" median |range error| {_fmt(naive['median_abs_range_error_m'])},"
         f" position 95 % {_fmt(naive['position_error_m_p95'])}",
     ]
-    if ra["median"] is not None and naive["median_abs_range_error_m"]:
-        lines.append(f"  the Virtual Ocean's ranges are {naive['median_abs_range_error_m'] / max(ra['median'], 1e-9):.1f}x better"
-                     f" than 1440 m/s, and {rb['median'] / max(ra['median'], 1e-9):.1f}x better than before the update"
-                     if rb["median"] else "")
+    lines.append(f"  median |range error|: before the update {_fmt(rb['median'])}, after {_fmt(ra['median'])},"
+                 f" fixed 1440 m/s {_fmt(naive['median_abs_range_error_m'])}")
     return "\n".join(lines)
 
 
@@ -386,7 +545,7 @@ def plot(path: Path, truth: dict, daemon: dict, naive: dict, update_utc_s: float
             f = np.array([(x, y) for _, _, x, y, _ in source["fixes"]])
             ax_track.plot(f[:, 0], f[:, 1], ".", ms=3, color=colour, label=label)
     for node in truth["header"]["nodes"]:
-        if node.get("fixed") and node["role"] not in ("vehicle", "camp"):  # "camp": the topside modem, in the camp's hole
+        if "x_m" in node and node["role"] not in ("vehicle", "camp"):  # "camp": the topside modem, in the camp's hole
             ax_track.plot(node["x_m"], node["y_m"], "^", color="#009E73", ms=8)
             ax_track.annotate(node["name"], (node["x_m"], node["y_m"]), textcoords="offset points", xytext=(5, 5))
     ax_track.set(xlabel="east (m)", ylabel="north (m)", title="vehicle track", aspect="equal")
@@ -415,8 +574,25 @@ def plot(path: Path, truth: dict, daemon: dict, naive: dict, update_utc_s: float
 
 
 def main(args) -> int:
-    plan = DemoPlan(speed=args.speed, minutes=args.minutes, update_at_min=args.update_at, cast=args.cast,
+    truth_cast = None
+    if args.truth and args.truth != ["twin"]:
+        if len(args.truth) != 2 or args.truth[0] != "cast" or not args.truth[1].isdigit() or not 1 <= int(args.truth[1]) <= 10:
+            print("vo demo: error: --truth must be 'twin' or 'cast N' (N = 1..10)", file=sys.stderr)
+            return 2
+        truth_cast = int(args.truth[1])
+    cast, age_h = args.cast, None
+    try:
+        if cast is None and truth_cast is None:
+            cast, age_h = operator_cast(scenario_start_utc_s())
+        elif cast is None:
+            cast = truth_cast
+    except (DemoError, OSError, KeyError, ValueError) as exc:
+        print(f"vo demo: error: {exc}", file=sys.stderr)
+        return 2
+    plan = DemoPlan(speed=args.speed, minutes=args.minutes, update_at_min=args.update_at, cast=cast, truth_cast=truth_cast,
                     dead_reckoning=not args.no_dead_reckoning)
+    if age_h is not None:
+        plan.operator_cast_age_h = round(age_h, 2)
     if not 0 < plan.update_at_min < plan.minutes:
         print("vo demo: error: --update-at must fall inside the run (0 < update-at < minutes)", file=sys.stderr)
         return 2

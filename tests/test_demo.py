@@ -33,11 +33,13 @@ def test_the_update_is_applied_and_every_travel_time_gets_a_range(demo):
 
 
 def test_the_fitted_ocean_ranges_better_than_the_baseline_and_navigates_inside_the_goal(demo):
+    """On the twin the truth is not the operator's cast: the update must help, by whatever it comes out at (no
+    sub-metre figure is owed any more: that was the frozen single cast fitting itself)."""
     summary, _ = demo
     before, after = summary["range_error_m"]["before"], summary["range_error_m"]["after"]
-    assert after["n"] >= 10 and after["median"] < 1.0 and after["median"] < before["median"]
+    assert after["n"] >= 10 and after["median"] < before["median"]
     assert summary["position_error_m"]["p95"] < 10.0
-    assert summary["naive_1440"]["median_abs_range_error_m"] > after["median"]
+    assert summary["truth_ocean"]["kind"] == "twin" and summary["plan"]["cast"] == 5  # hours before the run, not the truth
 
 
 def test_the_log_replays_to_the_same_ranges_and_positions(demo):
