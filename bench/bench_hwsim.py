@@ -119,7 +119,7 @@ def main() -> None:
     if errors_us:
         e = np.asarray(errors_us)
         print(f"\ntiming at the vehicle over {e.size} beacon receptions: host OWTT - true travel time = {e.mean():.1f} +- {e.std():.1f} us"
-              f" (model: 84 +- 42 us), max |error| {np.abs(e).max():.1f} us")
+              f" (model: {sim.scenario.channel.toa_error_mean_us:g} +- {sim.scenario.channel.toa_error_std_us:g} us), max |error| {np.abs(e).max():.1f} us")
 
 
 if __name__ == "__main__":

@@ -6,7 +6,8 @@ One JSON object per line, flushed as it is written (a reader may follow the file
   or "replay"), `perfect_channel`, `seed`, `speed`, `start_utc`, `start_s`, `track_interval_s`, `channel` (the
   scenario's channel parameters), `nodes`: [{`name`, `modem_id`, `role`, `tx_depth_m`, `rx_depth_m`, `fixed`, `x_m`,
   `y_m` (fixed nodes), `slot`, `transponder_channel`, `dead_reckoning` (the velocity sensor's error model, for a node
-  whose velocity goes to a socket: `--dead-reckoning`)}].
+  whose velocity goes to a socket: `--dead-reckoning`)}], `truth_ocean` (what the truth ocean is: the twin's
+  description, `kind` = "twin", hwsim/twin.py, or the frozen profile, `kind` = "ctd_cast" | "vo_file" | "profile_csv").
 - `track`: `t_s`, `node`, `x_m`, `y_m`: where a moving node truly is, every `track_interval_s` of simulation time.
   Fixed nodes have their position in the header only. Replay mode writes no tracks (its geometry is per reception).
 - `transmission`: `id`, `t_s` (true time the packet left), `node`, `modem_id`, `kind` (cycle_init, data, ack,
