@@ -45,6 +45,11 @@ from .scenario import NodeSpec, Scenario, beacon_offsets
 from .truth import FORMAT as TRUTH_FORMAT, VERSION as TRUTH_VERSION, TruthWriter
 
 
+#: How much of a twin run's truth tables are built before its clock starts (s of simulation): an hour's worth is ~40
+#: tables (~13 CPU s) on the demo network; longer runs build later states when first asked.
+PREBUILD_HORIZON_S = 3600.0
+
+
 def truth_medium(scenario: Scenario, data_dir: Path) -> Medium:
     """The truth ocean of a scenario as a layered medium."""
     ocean = scenario.ocean
@@ -159,6 +164,7 @@ class Simulator:
         # The twin (scenario [twin], hwsim/twin.py): a truth ocean that varies, BELLHOP-compatible arrivals, GPS error
         # and drift, element depth offsets. Replay mode keeps the recorded acoustics and the frozen profile.
         self.twin = None
+        self.prebuild_cpu_s = 0.0
         if scenario.twin is not None and self.replay_events is None:
             from .twin import make_twin, record_tracks, with_record_drift
 
@@ -570,8 +576,20 @@ class Simulator:
             finally:
                 self._frozen = False
 
+    def prebuild_truth_tables(self, duration_s: float | None = None) -> int:
+        """The twin's arrival tables for the run's first `duration_s` (at most PREBUILD_HORIZON_S), built before the
+        clock starts: a table built on first use stalls the event loop behind a running clock (see Twin.prebuild).
+        Later states (a long run) are still built when first asked. Returns the number built."""
+        if self.twin is None:
+            return 0
+        horizon = min(duration_s if duration_s is not None else PREBUILD_HORIZON_S, PREBUILD_HORIZON_S)
+        keys = self.twin.tables_needed(self.scenario.nodes, self.scenario.start_epoch_s, self.clock.start, horizon)
+        self.prebuild_cpu_s = self.twin.prebuild(keys)
+        return len(keys)
+
     def run(self, duration_s: float | None = None) -> None:
         """Run until `stop()` (or until `duration_s` of simulation time)."""
+        self.prebuild_truth_tables(duration_s)
         self.clock.restart()
         self.wall_start_s = time.time()
         if self.map_path is not None:

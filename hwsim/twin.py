@@ -422,6 +422,32 @@ class Twin:
             self.table_cpu_s += time.process_time() - started
         return table
 
+    def tables_needed(self, nodes, scenario_start_epoch_s: float, from_epoch_s: float, horizon_s: float,
+                      step_s: float = 5.0) -> list[tuple[int, float]]:
+        """Every (truth state, true source depth) any link of `nodes` (NodeSpec: tracks relative to the scenario's
+        start) will ask for in [from_epoch_s, from_epoch_s + horizon_s], sampled every `step_s` (a state lasts
+        `state_step_s` of water age, hours; a link's age moves at most ~15 s per s under a moving vehicle, so a 5 s
+        sample misses none but a boundary grazed between two samples, which is then built when asked)."""
+        keys: set[tuple[int, float]] = set()
+        for t_s in np.arange(from_epoch_s, from_epoch_s + horizon_s + step_s, step_s):
+            rel = t_s - scenario_start_epoch_s
+            where = [(node, node.position(rel)) for node in nodes]
+            for tx, tx_xy in where:
+                depth = round(self.true_depth_m(tx.name, tx.tx_depth_m), 3)
+                for rx, rx_xy in where:
+                    if rx is not tx:
+                        keys.add((self.link_state(tx_xy, rx_xy, float(t_s)), depth))
+        return sorted(keys - set(self._tables))
+
+    def prebuild(self, keys) -> float:
+        """Build the arrival tables of `keys` now; returns the CPU seconds spent. Why: one table is a BELLHOP pass
+        (~0.3 s of CPU); built on a packet's first use it stops hwsim's event loop while its clock runs on, so at x15
+        a burst of new tables near the start left the modems minutes late (the demo's environment update got no Ack)."""
+        started = time.process_time()
+        for state, depth in keys:
+            self.table(state, depth)
+        return time.process_time() - started
+
     def link_state(self, tx_xy, rx_xy, t_s: float) -> int:
         mid = 0.5 * (tx_xy[0] + rx_xy[0]), 0.5 * (tx_xy[1] + rx_xy[1])
         return self.ocean.state(self.ocean.age_s(mid[0], mid[1], t_s))
