@@ -50,4 +50,10 @@ def test_the_log_replays_to_the_same_ranges_and_positions(demo):
     assert run.returncode == 0, run.stderr[-2000:]
     result = json.loads(run.stdout.splitlines()[-1])
     assert result["compared"] == result["ranges"] > 0 and result["identical"] == result["compared"]
-    assert result["navs_compared"] >= result["ranges"] - 3 and result["max_position_difference_m"] < 1e-6
+    # Every fix the daemon logged is made again, at the same time and beacon, to the micrometre. (How many ranges come
+    # before the filter's first fix depends on which beacons the start-up hears first: not the replay's business.)
+    export = subprocess.run([sys.executable, "-m", "vocli", "log", "export", str(log), "--format", "jsonl", "--kind", "nav"],
+                            cwd=ROOT, capture_output=True, text=True, timeout=300, check=True)
+    logged_navs = sum(1 for line in export.stdout.splitlines() if line.strip())
+    assert logged_navs >= 10 and result["navs_compared"] == result["navs"] == logged_navs
+    assert result["max_position_difference_m"] < 1e-6
