@@ -67,6 +67,9 @@ AKDT_UTC_OFFSET_S = -8 * 3600.0
 #: Camp Seadragon's latitude (data README): the inertial period 2 pi / (2 Omega sin phi) = 12.65 h.
 CAMP_LATITUDE_DEG = 71.18
 EARTH_ROTATION_RAD_S = 7.2921e-5
+#: A prebuilt table reaches this far beyond the longest range its links were sampled at (drift between 5 s samples is
+#: millimetres; a vehicle moves ~8 m; the rest is two range bins of slack for the neighbour search).
+PREBUILD_RANGE_MARGIN_M = 100.0
 ELEMENT_ROLES = ("beacon", "camp")  # nodes whose elements hang on a cable from the ice (depth uncertain)
 
 
@@ -330,9 +333,21 @@ class InternalWaves:
         return self.amplitude * waves.sum(axis=-1) * taper
 
     def delay_s(self, tx_xyz, rx_xyz, t_s: float, c_mps: float, samples: int = 33) -> float:
-        """First-order travel-time change -L / c^2 <dc> along the source-receiver chord."""
+        """First-order travel-time change -L / c^2 <dc> along the source-receiver chord. A chord above
+        `internal_wave_max_depth_m` (every ICEX20 element) sees no taper, and the mean of cos(phi0 + s dphi) over
+        s in [0, 1] is (sin(phi0 + dphi) - sin(phi0)) / dphi exactly: done so, as this runs for every packet and
+        receiver (the 33-sample mean cost hwsim ~1 CPU s per simulated hour); a deeper chord is sampled."""
         if self.amplitude == 0.0:
             return 0.0
+        tx, rx = np.asarray(tx_xyz, dtype=float), np.asarray(rx_xyz, dtype=float)
+        if max(tx[2], rx[2]) <= self.spec.internal_wave_max_depth_m:
+            phase0 = self.kx * tx[0] + self.ky * tx[1] + self.m * tx[2] - self.omega * t_s + self.phase
+            dphase = self.kx * (rx[0] - tx[0]) + self.ky * (rx[1] - tx[1]) + self.m * (rx[2] - tx[2])
+            small = np.abs(dphase) < 1e-9
+            safe = np.where(small, 1.0, dphase)
+            means = np.where(small, np.cos(phase0), (np.sin(phase0 + dphase) - np.sin(phase0)) / safe)
+            length = math.dist(tx, rx)
+            return -length / (c_mps * c_mps) * self.amplitude * float(np.sum(means))
         s = np.linspace(0.0, 1.0, samples)
         p = np.asarray(tx_xyz, dtype=float)[None, :] + s[:, None] * (np.asarray(rx_xyz, dtype=float) - np.asarray(tx_xyz, dtype=float))[None, :]
         length = float(np.linalg.norm(np.subtract(rx_xyz, tx_xyz)))
@@ -372,6 +387,8 @@ class _Table:
         self.slowness_s_per_m = np.cos(np.radians(a.launch_angle_deg[order])) / c_source
         self.starts = np.searchsorted(self.cell, np.arange(ranges_m.size * depths_m.size + 1))
         self.n_depths = depths_m.size
+        self.n_ranges = ranges_m.size
+        self.max_range_m = float(ranges_m[-1])
 
     def cell_slice(self, range_index: int, depth_index: int) -> slice:
         k = range_index * self.n_depths + depth_index
@@ -412,23 +429,29 @@ class Twin:
             return nominal_m
         return max(0.5, nominal_m + self.depth_offsets_m.get((node.lower(), round(float(nominal_m), 1)), 0.0))
 
-    def table(self, state: int, source_depth_m: float) -> _Table:
+    def table(self, state: int, source_depth_m: float, range_m: float | None = None) -> _Table:
+        """The arrival table of a state and source depth, reaching at least `range_m` (None: `truth_max_range_m`).
+        A BELLHOP pass costs in proportion to the range its beams are stepped to, so a table built ahead of need
+        (`prebuild`) reaches only as far as its links do; asked beyond that, it is built again to the full range."""
         key = (state, round(source_depth_m, 3))
         table = self._tables.get(key)
-        if table is None:
+        reach = self.spec.truth_max_range_m if range_m is None else min(range_m, self.spec.truth_max_range_m)
+        if table is None or (table.max_range_m < reach and table.n_ranges < self.ranges_m.size):
             started = time.process_time()
-            table = self._tables[key] = _Table(self.ocean.medium(state), source_depth_m, self.ranges_m, self.receiver_depths_m, self.config)
+            ranges = self.ranges_m[: max(1, int(np.searchsorted(self.ranges_m, reach, side="left")) + 1)]
+            table = self._tables[key] = _Table(self.ocean.medium(state), source_depth_m, ranges, self.receiver_depths_m, self.config)
             self.table_builds += 1
             self.table_cpu_s += time.process_time() - started
         return table
 
     def tables_needed(self, nodes, scenario_start_epoch_s: float, from_epoch_s: float, horizon_s: float,
-                      step_s: float = 5.0) -> list[tuple[int, float]]:
+                      step_s: float = 5.0) -> dict[tuple[int, float], float]:
         """Every (truth state, true source depth) any link of `nodes` (NodeSpec: tracks relative to the scenario's
         start) will ask for in [from_epoch_s, from_epoch_s + horizon_s], sampled every `step_s` (a state lasts
         `state_step_s` of water age, hours; a link's age moves at most ~15 s per s under a moving vehicle, so a 5 s
-        sample misses none but a boundary grazed between two samples, which is then built when asked)."""
-        keys: set[tuple[int, float]] = set()
+        sample misses none but a boundary grazed between two samples, which is then built when asked), with the
+        longest range each is asked at (m, plus a margin of `PREBUILD_RANGE_MARGIN_M` for drift between samples)."""
+        keys: dict[tuple[int, float], float] = {}
         for t_s in np.arange(from_epoch_s, from_epoch_s + horizon_s + step_s, step_s):
             rel = t_s - scenario_start_epoch_s
             where = [(node, node.position(rel)) for node in nodes]
@@ -436,16 +459,17 @@ class Twin:
                 depth = round(self.true_depth_m(tx.name, tx.tx_depth_m), 3)
                 for rx, rx_xy in where:
                     if rx is not tx:
-                        keys.add((self.link_state(tx_xy, rx_xy, float(t_s)), depth))
-        return sorted(keys - set(self._tables))
+                        key = (self.link_state(tx_xy, rx_xy, float(t_s)), depth)
+                        keys[key] = max(keys.get(key, 0.0), math.dist(tx_xy, rx_xy) + PREBUILD_RANGE_MARGIN_M)
+        return {key: reach for key, reach in sorted(keys.items()) if key not in self._tables}
 
     def prebuild(self, keys) -> float:
         """Build the arrival tables of `keys` now; returns the CPU seconds spent. Why: one table is a BELLHOP pass
         (~0.3 s of CPU); built on a packet's first use it stops hwsim's event loop while its clock runs on, so at x15
         a burst of new tables near the start left the modems minutes late (the demo's environment update got no Ack)."""
         started = time.process_time()
-        for state, depth in keys:
-            self.table(state, depth)
+        for (state, depth), reach in dict(keys).items():
+            self.table(state, depth, reach)
         return time.process_time() - started
 
     def link_state(self, tx_xy, rx_xy, t_s: float) -> int:
@@ -458,7 +482,9 @@ class Twin:
         self.lookups += 1
         range_m = max(math.dist(tx_xy, rx_xy), 1.0)
         state = self.link_state(tx_xy, rx_xy, t_s)
-        table = self.table(state, tx_depth_m)
+        table = self._tables.get((state, round(tx_depth_m, 3)))
+        if table is None or range_m + 2.5 * self.spec.truth_range_step_m > table.max_range_m:
+            table = self.table(state, tx_depth_m)  # not built ahead, or asked beyond its reach: the full range
         depth_index = int(np.argmin(np.abs(self.receiver_depths_m - rx_depth_m)))
         if abs(self.receiver_depths_m[depth_index] - rx_depth_m) > 0.01:
             raise ValueError(f"receiver depth {rx_depth_m:g} m is not on the twin's table depths {self.receiver_depths_m.tolist()}")
@@ -466,7 +492,7 @@ class Twin:
         nearest = int(round(range_m / step)) - 1
         for offset in (0, -1, 1, -2, 2):
             index = nearest + offset
-            if not 0 <= index < self.ranges_m.size:
+            if not 0 <= index < table.n_ranges:
                 continue
             cut = table.cell_slice(index, depth_index)
             if cut.stop > cut.start:
