@@ -509,6 +509,9 @@ def format_summary(s: dict) -> str:
         "",
         "  |range error| per beacon (median)      before update    after update",
     ]
+    if ocean.get("kind") == "twin":  # the field's ~2 m is against GPS ranges; these are against the truth's ranges
+        lines.insert(-1, "  (against the true range: no GPS error in it, unlike the field's ~2 m against GPS ranges;"
+                         " README, the twin)")
     for link in s["links"]:
         lines.append(f"    {link['beacon']:<8} n={link['n']:<4}                  {_fmt(link['median_abs_error_m_before'])}"
                      f"        {_fmt(link['median_abs_error_m_after'])}")

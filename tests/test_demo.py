@@ -1,7 +1,9 @@
 """`vo demo` end to end, shortened: the three programs on ptys, the update, the scoring, and the log replay of the run.
 
 The full run (30 simulated minutes, README's first command) is what the closing notes quote; this one keeps the
-suite's time: 12 simulated minutes at x15, the update at minute 4, scored from minute 7."""
+suite's time: 14 simulated minutes at x15, the update sent at minute 6. "Before" is scored from 3 min after the first
+fix (the filter needs three beacons: minute 2-3) to the update's arrival, "after" from 3 min after it: with the update
+sent at minute 4 the update sometimes arrived (minute 5.5) before the before-window opened."""
 
 from __future__ import annotations
 
@@ -18,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
-    run = subprocess.run([sys.executable, "-m", "vocli", "demo", "--minutes", "12", "--update-at", "4", "--speed", "15",
+    run = subprocess.run([sys.executable, "-m", "vocli", "demo", "--minutes", "14", "--update-at", "6", "--speed", "15",
                           "--json", "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr[-2000:]
     return json.loads(run.stdout), out
@@ -28,7 +30,7 @@ def test_the_update_is_applied_and_every_travel_time_gets_a_range(demo):
     summary, out = demo
     assert summary["update"] == summary["update"] | {"applied": True, "acked": True, "sequence": 1, "result": "ACCEPTED"}
     assert summary["owtts"] >= 20 and summary["ranges_out"] == summary["owtts"]
-    assert summary["velocities_in"] > 500  # 12 simulated minutes of 1 Hz dead reckoning, less the start-up
+    assert summary["velocities_in"] > 500  # 14 simulated minutes of 1 Hz dead reckoning, less the start-up
     assert (out / "demo_track.png").stat().st_size > 10_000
 
 
@@ -37,6 +39,7 @@ def test_the_fitted_ocean_ranges_better_than_the_baseline_and_navigates_inside_t
     sub-metre figure is owed any more: that was the frozen single cast fitting itself)."""
     summary, _ = demo
     before, after = summary["range_error_m"]["before"], summary["range_error_m"]["after"]
+    assert before["n"] >= 3, f"no settled range before the update: {summary['range_error_m']}"
     assert after["n"] >= 10 and after["median"] < before["median"]
     assert summary["position_error_m"]["p95"] < 10.0
     assert summary["truth_ocean"]["kind"] == "twin" and summary["plan"]["cast"] == 5  # hours before the run, not the truth
