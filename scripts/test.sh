@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Set up, then run the whole test suite (about 12 minutes on 2 cores; see README).
+# Set up, then run the whole test suite (12-17 minutes on 2 cores; see README).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh

@@ -33,10 +33,13 @@ epoch_s = 0.0
 own_slot = {VEHICLE_SLOT}
 [navigation]
 status_interval_s = {CYCLE_S}
+[security]
+authentication = "off"
 [paths]
 state_dir = "{tmp_path / 'state'}"
 log_dir = "{tmp_path / 'log'}"
-key_file = "{tmp_path / 'no-key'}"
+socket = "{tmp_path / 'nav.sock'}"
+status_socket = "{tmp_path / 'status.sock'}"
 """
     if one_beacon:  # a [[beacon]] array here replaces the sample's five
         text += '[[beacon]]\nid = 11\nname = "north"\nposition = [490.0, 1372.0]\ndepth_m = 30.0\nslot = 0\n'
