@@ -31,7 +31,6 @@ import json
 import math
 import os
 import shutil
-import signal
 import socket
 import subprocess
 import sys
@@ -41,6 +40,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from vodemo import _terminate, _vo  # the other runner of programs: the same way to start and stop them
 
 ROOT = Path(__file__).resolve().parent
 SCENARIO = ROOT / "firmware_configs" / "scenarios" / "icex20.toml"
@@ -87,10 +88,6 @@ class Buoy:
     process: subprocess.Popen | None = None
     feed: list = field(default_factory=list)  # (mission time, JSON line), in time order
     lines_sent: int = 0  # of `feed`, written to the daemon's navigation socket before the record ended
-
-
-def _vo(*args) -> list[str]:
-    return [sys.executable, "-m", "vocli", *map(str, args)]
 
 
 def _epoch(utc_text: str) -> float:
@@ -309,17 +306,6 @@ def _wait_for_map(path: Path, proc: subprocess.Popen, key: str, timeout_s: float
         time.sleep(0.05)
 
 
-def _terminate(proc: subprocess.Popen | None, timeout_s: float = 15.0) -> None:
-    if proc is None or proc.poll() is not None:
-        return
-    proc.send_signal(signal.SIGTERM)
-    try:
-        proc.wait(timeout_s)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-
-
 def run_programs(plan: Plan, run: Path, events_csv: Path, rows: list[dict], log=print) -> list[Buoy]:
     """hwsim with its start gate, one daemon per buoy, the socket feed until the record ends; the buoys with logs."""
     first_s, last_s = _epoch(rows[0]["utc_time"]), _epoch(rows[-1]["utc_time"])
@@ -351,11 +337,11 @@ def run_programs(plan: Plan, run: Path, events_csv: Path, rows: list[dict], log=
         (run / "ports.kept.json").write_text(json.dumps(document, indent=2))  # hwsim removes its map on exit
         _feed_until_done(procs, buoys, SocketFeeder(buoys, start_s, plan.speed, document["wall_start_s"]))
         for buoy in buoys:
-            _terminate(buoy.process)
+            _terminate(buoy.process, timeout_s=15.0)
         return buoys
     finally:
         for proc in procs.values():
-            _terminate(proc)
+            _terminate(proc, timeout_s=15.0)
         for handle in outputs.values():
             handle.close()
 
