@@ -475,7 +475,7 @@ def _tx_window(text: str | None):
     """`CYCLE_S,SLOT_S,SLOT[,EPOCH_S]` as the TDMA window of our own transmissions."""
     if not text:
         return None
-    from onboard.daemon import SessionConfigError, TxWindow
+    from onboard.modem import SessionConfigError, TxWindow
 
     try:
         parts = text.split(",")
@@ -898,8 +898,6 @@ def _parse_topside_json(parser: argparse.ArgumentParser, argv: list[str]):
 
 # Options whose value is a comma-separated list of numbers, which may start with a minus sign.
 _LIST_OPTIONS = ("--weights",)
-# The project's packages: an exception defined in one of them is a project error (bad input, a malformed file).
-_PROJECT_PACKAGES = ("codec", "onboard", "topside", "hwsim")
 
 
 def _joined_list_values(argv: list[str]) -> list[str]:
@@ -925,11 +923,16 @@ def _looks_numeric(text: str) -> bool:
     return True
 
 
+# Each package's root error, by the module that defines it.
+_ROOT_ERRORS = {"codec.errors": "WireError", "onboard.errors": "OnboardError", "topside.errors": "TopsideError",
+                "hwsim.errors": "HwsimError"}
+
+
 def _is_project_error(exc: BaseException) -> bool:
-    """A typed error of the project (its class lives in one of our packages), or a file that cannot be read."""
-    if isinstance(exc, OSError):
-        return True
-    return any(type(exc).__module__.split(".")[0] == package for package in _PROJECT_PACKAGES)
+    """An error under one of the packages' roots (bad input, a malformed file: the user's to fix), or a file that
+    cannot be read. Anything else is our bug. A root whose module was never imported cannot have been raised."""
+    roots = tuple(getattr(sys.modules[name], root) for name, root in _ROOT_ERRORS.items() if name in sys.modules)
+    return isinstance(exc, (OSError, *roots))
 
 
 # Libraries outside the vehicle's install (pyproject.toml), and the extra that brings each.

@@ -56,8 +56,8 @@ sys.path.insert(0, str(ROOT))
 from codec.bits import Authenticator, Codec  # noqa: E402
 from codec.messages import load_project_messages  # noqa: E402
 from onboard.acoustics.vofile import EofSet, read_vo_file, write_vo_file  # noqa: E402
-from onboard.daemon import (ModemSession, Priority, Reception, SendDone, SerialLink, SessionConfig,  # noqa: E402
-                            StateFileError, StateStore, TxWindow, load_eof_sets, weight_bounds)
+from onboard.daemon import StateFileError, StateStore, load_eof_sets, weight_bounds  # noqa: E402
+from onboard.modem import ModemSession, Priority, Reception, SendDone, SerialLink, SessionConfig, TxWindow  # noqa: E402
 from onboard.daemon.sockets import query_status  # noqa: E402
 from onboard.fielddata import PACKAGED_DATA_DIR  # noqa: E402
 

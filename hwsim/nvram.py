@@ -10,10 +10,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .errors import ScenarioError
+from .errors import HwsimError, ScenarioError
 
 
-class NvramError(Exception):
+class NvramError(HwsimError):
     """A `$CCCFG` the modem refuses: `number` is the `$CAERR` CFG number (1 unknown, 2 read-only, 3 bad value)."""
 
     def __init__(self, number: int, message: str):

@@ -24,6 +24,7 @@ import numpy as np
 from onboard.fielddata import read_modem_events
 
 from .channel import band_noise_db, timed_arrival
+from .errors import HwsimError
 from .fading import LinkFading, stream
 from .scenario import Scenario
 from .twin import Twin, record_tracks, track_position
@@ -37,7 +38,7 @@ TRUTH_COLUMNS = ("true_owtt_s", "toa_error_s", "true_range_m", "gps_range_error_
 METRES_PER_DEGREE_LAT = 111_320.0  # the record's lat/lon are moved by the simulated GPS error with this local scale
 
 
-class ResimulateError(RuntimeError):
+class ResimulateError(HwsimError, RuntimeError):
     """A record the twin cannot re-simulate (names the file and the event)."""
 
 

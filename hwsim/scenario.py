@@ -162,6 +162,9 @@ class FaultSpec:
 
 @dataclass(frozen=True)
 class Scenario:
+    """A scenario file, checked and resolved: the modem model, ocean, channel, schedule, the nodes with their
+    roles, depths and tracks, the faults and the twin's settings (firmware_configs/scenarios/*.toml)."""
+
     name: str
     path: str
     start_utc: dt.datetime
@@ -322,6 +325,8 @@ def _read_scenario_toml(path: Path, depth: int = 0) -> dict:
 
 
 def load_scenario(path: str | Path, faults_override: dict | None = None) -> Scenario:
+    """Read and check a scenario file (`ScenarioError` naming file and key); `faults_override` replaces its
+    `[faults]` table (the command line's fault options)."""
     path = Path(path)
     raw = _read_scenario_toml(path)
     modem = load_modem(Path(raw["modem"]))

@@ -159,6 +159,10 @@ class Stats:
 
 
 class Simulator:
+    """The hardware simulator: one virtual Micro-Modem per scenario node on a pty, joined by the acoustic channel on
+    one simulation clock at `speed` simulated seconds per wall second (or replaying `replay_csv`); writes the
+    port map and the truth file in `run_dir`."""
+
     def __init__(self, scenario: Scenario, speed: float = 1.0, data_dir: Path | None = None, replay_csv: Path | None = None,
                  seed: int = 0, run_dir: Path | None = None, start_epoch_s: float | None = None, truth_path: Path | None = None,
                  perfect_channel: bool = False, track_interval_s: float = 1.0, banner_on_open: bool = False,

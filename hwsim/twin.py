@@ -29,7 +29,7 @@ every number with its source):
   node's receiver depth (~0.2 s). A truth state is the profile of one `state_step_s` step of water age; a delay inside
   a range bin is moved by the horizontal slowness of its beam. The internal waves are not in the states (they change
   every packet): they are the first-order delay above.
-- **Errors of the field** (`GpsError`, `depth_offsets_m`, the channel's TOA error): the buoys' and the camp's GPS
+- **Errors of the field** (`GpsErrorModel`, `depth_offsets_m`, the channel's TOA error): the buoys' and the camp's GPS
   error as a Gauss-Markov process with the record's own standard deviation and correlation time (positions minus a
   2 h local-linear fit of their own track), the record's smoothed tracks as the buoys' drift, a hydrophone depth
   offset per buoy element (cable tilt: an assumption, the record has no depth sensor), and the modem's TOA error with
@@ -420,7 +420,7 @@ class Twin:
         self.table_builds = 0
         self.table_cpu_s = 0.0
         self.lookups = 0
-        self.gps = GpsError(spec, seed)
+        self.gps = GpsErrorModel(spec, seed)
 
     def true_depth_m(self, node: str | None, nominal_m: float) -> float:
         """An element's true depth: nominal plus its offset (0 for the vehicle, whose depth sensor is good, and for
@@ -544,7 +544,7 @@ class _GaussMarkov:
         return (1.0 - frac) * self.values[index] + frac * self.values[index + 1]
 
 
-class GpsError:
+class GpsErrorModel:
     """Each node's GPS error, east and north: a Gauss-Markov process with the record's sigma and correlation time
     (the camp's own, larger, sigma for a node called camp or topside: the same hydrohole GPS). The value depends only
     on the seed, the node and the time asked for, as long as times are asked in increasing order from the first."""
@@ -663,5 +663,5 @@ def track_position(track, t_s: float) -> tuple[float, float]:
     return float(np.interp(t_s, t, x)), float(np.interp(t_s, t, y))
 
 
-__all__ = ["TwinChannel", "make_twin", "with_record_drift", "TwinSpec", "parse_twin_spec", "TruthOcean", "InternalWaves", "Twin", "TruthArrivals", "GpsError", "cast_finestructure",
+__all__ = ["TwinChannel", "make_twin", "with_record_drift", "TwinSpec", "parse_twin_spec", "TruthOcean", "InternalWaves", "Twin", "TruthArrivals", "GpsErrorModel", "cast_finestructure",
            "cast_utc_s", "binned_cast", "record_tracks", "track_position", "inertial_period_s"]

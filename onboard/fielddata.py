@@ -94,6 +94,8 @@ def _number(path: Path, line: int, row: dict, column: str, optional: bool = Fals
 
 
 def read_modem_events(path: str | Path) -> list[ModemEvent]:
+    """The ICEX20 beacon-to-beacon record (`modem_events.csv`), one `ModemEvent` per reception, in file order;
+    `FieldDataError` names the file, row and column of a malformed value."""
     path = Path(path)
     events = []
     for line, row in _rows(path):
@@ -137,6 +139,7 @@ class CtdCast:
 
 
 def read_ctd_casts(path: str | Path) -> dict[int, CtdCast]:
+    """The ICEX20 CTD casts file (`ctd_casts.csv`), by cast number; `FieldDataError` names a bad row."""
     path = Path(path)
     columns: dict[int, dict] = {}
     for line, row in _rows(path):

@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from . import icex20
-from .acoustics._checks import number as _number
+from .acoustics import check_depth, check_positive
 from .acoustics.errors import GeometryError, ProfileError
 from .acoustics.gvel import GroupVelocityConfig, GroupVelocityEstimate, estimate_group_velocity, receiver_grid
 from .acoustics.profile import INTERPOLATIONS, Interpolation, SoundSpeedProfile, harmonic_mean_speed
@@ -210,8 +210,8 @@ class VirtualOcean:
 
     def harmonic_mean_speed(self, z1_m: float, z2_m: float) -> float:
         """Harmonic mean sound speed (m/s) of the medium between two depths: the no-arrival fallback."""
-        return harmonic_mean_speed(self.medium.depth_m, self.medium.c_mps, _depth(z1_m, "z1_m", self.bottom_depth_m),
-                                   _depth(z2_m, "z2_m", self.bottom_depth_m))
+        return harmonic_mean_speed(self.medium.depth_m, self.medium.c_mps, check_depth(z1_m, "z1_m", self.bottom_depth_m),
+                                   check_depth(z2_m, "z2_m", self.bottom_depth_m))
 
     def __repr__(self) -> str:
         offset = f", base_offset={dict(self.base_offset)}" if self.base_offset else ""
@@ -223,7 +223,7 @@ class VirtualOcean:
     def ray_table(self, source_depth_m: float, config: TraceConfig | None = None) -> RayTable:
         """Every ray of the launch fan from `source_depth_m`, from the shared cache (built on first use)."""
         config = GroupVelocityConfig().trace if config is None else config
-        source = _depth(source_depth_m, "source_depth_m", self.bottom_depth_m, open_interval=True)
+        source = check_depth(source_depth_m, "source_depth_m", self.bottom_depth_m, open_interval=True)
         config.validate()
         return ray_tables.get(self, source, config)
 
@@ -239,10 +239,10 @@ class VirtualOcean:
         BELLHOP's arrivals, `TraceConfig.bellhop_compatible()`, every beam is stepped again instead).
 
         The same answer as `estimate_group_velocity(self.medium, ...)`, which traces every ray again."""
-        source = _depth(source_depth_m, "source_depth_m", self.bottom_depth_m, open_interval=True)
-        receiver = _depth(receiver_depth_m, "receiver_depth_m", self.bottom_depth_m)
-        _positive(seed_range_m, "seed_range_m", "m")
-        _positive(owtt_s, "owtt_s", "s")
+        source = check_depth(source_depth_m, "source_depth_m", self.bottom_depth_m, open_interval=True)
+        receiver = check_depth(receiver_depth_m, "receiver_depth_m", self.bottom_depth_m)
+        check_positive(seed_range_m, "seed_range_m", "m")
+        check_positive(owtt_s, "owtt_s", "s")
         config.validate()
         ranges, depths = receiver_grid(seed_range_m, receiver, config, self.bottom_depth_m)
         if config.trace.arrivals == "bellhop":
@@ -264,25 +264,6 @@ def _checked_offset(offsets: dict, num_levels: int) -> tuple[tuple[int, float], 
             raise ProfileError(f"base_offset: offset at level {level} must be finite, got {offset!r}")
         checked.append((int(level), value))
     return tuple(sorted(checked))
-
-
-def _depth(value, what: str, bottom_depth_m: float, open_interval: bool = False) -> float:
-    depth = _number(value, what)
-    low_ok = depth > 0.0 if open_interval else depth >= 0.0
-    high_ok = depth < bottom_depth_m if open_interval else depth <= bottom_depth_m
-    if not (low_ok and high_ok):
-        brackets = ("(", ")") if open_interval else ("[", "]")
-        raise GeometryError(f"{what} must lie in {brackets[0]}0, {bottom_depth_m:g}{brackets[1]} m, got {depth:g} m")
-    return depth
-
-
-def _positive(value, what: str, unit: str) -> float:
-    number = _number(value, what)
-    if not number > 0.0:
-        raise GeometryError(f"{what} must be positive, got {number:g} {unit}")
-    return number
-
-
 
 
 class RayTableCache:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from codec.bits import Authenticator, Codec
 from codec.messages import load_project_messages
-from onboard.daemon import ModemSession, Priority, Reception, SerialLink, SessionConfig, TxWindow
+from onboard.modem import ModemSession, Priority, Reception, SerialLink, SessionConfig, TxWindow
 from onboard.daemon.config import load_config
 from onboard.ocean import ray_tables
 

@@ -14,7 +14,7 @@ from codec.messages import load_project_messages
 from codec.nmea import Checksum, interpret, parse
 from codec.errors import ChecksumError, FieldError, NmeaError
 from hil import Client, Relay, running
-from onboard.daemon import (Connected, Disconnected, MalformedLine, ModemSession, Priority, RawLine, Ready, Reception, SendDone,
+from onboard.modem import (Connected, Disconnected, MalformedLine, ModemSession, Priority, RawLine, Ready, Reception, SendDone,
                             SendFailed, SerialLink, SessionConfig, UnknownSentence)
 
 SPEED = 5.0

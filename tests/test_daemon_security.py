@@ -20,12 +20,12 @@ import pytest
 import vocli
 from codec.bits import Authenticator, Codec
 from codec.messages import load_project_messages
-from onboard.daemon import Reception
+from onboard.modem import Reception
 from onboard.daemon import app as app_module
 from onboard.daemon.app import OnboardDaemon
 from onboard.daemon.config import ConfigError, load_config
 from onboard.daemon.instance import InstanceError
-from onboard.daemon.keyfile import KeyFileError, read_key, write_key
+from codec.bits import KeyFileError, read_key, write_key
 from onboard.daemon.recorder import LogReader
 
 from hil import DaemonThread, running
@@ -99,7 +99,7 @@ def test_authentication_off_warns_at_every_start_and_in_the_health_report(tmp_pa
 
 def test_acks_and_vehicle_status_are_signed(tmp_path, data_dir):
     """Through real ptys: the camp's modem hears the vehicle's Ack and VehicleStatus, and the key verifies both."""
-    from onboard.daemon import ModemSession, Priority, SerialLink, SessionConfig, TxWindow
+    from onboard.modem import ModemSession, Priority, SerialLink, SessionConfig, TxWindow
 
     extra = ('[schedule]\ncycle_s = 20.0\nslot_s = 4.0\nepoch_s = 0.0\nown_slot = 4\n'
              '[navigation]\nstatus_interval_s = 20.0\n')

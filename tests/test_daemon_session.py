@@ -14,11 +14,11 @@ from hypothesis import strategies as st
 from codec.bits import Authenticator, Codec
 from codec.messages import load_project_messages
 from codec.nmea import build, encode_line
-from onboard.daemon import (ClockReport, CommandFailed, SessionConfigError, Connected, Disconnected, ErrorReport, HandshakeFailed, Link,
+from onboard.modem import (ClockReport, CommandFailed, SessionConfigError, Connected, Disconnected, ErrorReport, HandshakeFailed, Link,
                             LocalProtocolError, MalformedLine, ModemNotResponding, ModemRebooted, ModemSession, Priority, Ready,
                             Reception, SendDone, SendError, SendFailed, SessionConfig, SrcMismatch, Tx, UndecodableFrame,
                             UnknownSentence)
-from onboard.daemon import transitions as T
+from onboard.modem import _transitions as T
 
 DATA = Path(__file__).parent / "data"
 KEY = b"virtual-ocean-test-key-0123456789"  # as in tests/data/capture_mm2_transcripts.py
@@ -334,6 +334,26 @@ def test_the_src_check_refuses_another_modems_id_and_transmits_nothing():
     assert bench.last() == "$CCCFQ,SRC" and bench.session.queued == 1
     bench.feed(line("CAREV", time=HHMMSS, ident="INIT", revision="3.9.4"))  # someone fixed it and rebooted the modem
     assert bench.session.link is Link.HANDSHAKE and bench.last() == "$CCCFG,RXP,1"
+
+
+def test_without_a_configured_id_the_src_step_learns_it_and_the_cycles_use_it():
+    bench = Bench(modem_id=None).connect()
+    bench.feed(line("CACFG", name="RXP", value="1"), line("CACFG", name="REV", value="1"), line("CACFG", name="SRC", value="7"))
+    bench.feed(line("CATMQ", time=T0, clock_source="GPS", pps_source="EXT"))
+    ready = of(bench.events, Ready)
+    assert [r.modem_id for r in ready] == [7] and bench.session.link is Link.READY and not of(bench.events, SrcMismatch)
+    with pytest.raises(SendError, match="another modem id"):
+        bench.session.send(7, [b"x"], rate=0)  # its own id, as learned
+    bench.session.send(5, [b"x"], rate=0)
+    bench.tick(bench.t + 0.1)
+    assert bench.last().startswith("$CCCYC,0,7,5,0,")
+
+    nonsense = Bench(modem_id=None).connect()
+    nonsense.feed(line("CACFG", name="RXP", value="1"), line("CACFG", name="REV", value="1"), raw("$CACFG,SRC,0"))
+    failed = of(nonsense.events, HandshakeFailed)
+    assert failed and failed[0].step == "check_src" and "'0'" in failed[0].reason and not of(nonsense.events, Ready)
+    with pytest.raises(SessionConfigError, match="reboot_on_start"):
+        SessionConfig(modem_id=None, reboot_on_start=True)
 
 
 def test_the_optional_reboot_is_skipped_by_a_modem_that_refuses_it_and_used_by_one_that_reboots():

@@ -6,9 +6,7 @@ import random
 
 import pytest
 
-from onboard.daemon import Priority, SessionConfigError
-from onboard.daemon.modemclock import ModemClock
-from onboard.daemon.session_config import TxWindow
+from onboard.modem import ModemClock, Priority, SessionConfigError, TxWindow
 
 from test_daemon_session import T0, Bench, cst, line
 

@@ -211,7 +211,7 @@ def test_vo_prints_a_project_error_as_one_line_with_status_2(data_dir):
     completed = _vo("gvel", "--vo", vo_file, "--source-depth", "30", "--receiver-depth", "nan",
                     "--seed-range", "3139.7", "--owtt", "2.19598", "--rays", "50")
     assert completed.returncode == 2
-    assert completed.stderr.splitlines() == ["vo gvel: error: receiver_depth_m must be finite, got nan"]
+    assert completed.stderr.splitlines() == ["vo gvel: error: receiver_depth_m must be finite, got nan m"]
     assert completed.stdout == ""
     missing = _vo("gvel", "--vo", "no-such-file.nc", "--source-depth", "30", "--receiver-depth", "30",
                   "--seed-range", "3139.7", "--owtt", "2.19598")

@@ -121,9 +121,9 @@ def test_weights_hash16_is_the_documented_formula(weighted):
 
 
 def test_group_velocity_checks_every_argument_before_any_kernel(weighted):
-    cases = [({"source_depth_m": 0.0}, "source_depth_m must lie in \\(0, 2680\\) m, got 0 m"),
+    cases = [({"source_depth_m": 0.0}, "source_depth_m must lie in \\(0, 2680\\) m \\(the water column\\), got 0 m"),
              ({"source_depth_m": 2680.0}, "source_depth_m"), ({"receiver_depth_m": -1.0}, "receiver_depth_m"),
-             ({"receiver_depth_m": "deep"}, "receiver_depth_m must be a number, got 'deep'"),
+             ({"receiver_depth_m": "deep"}, "receiver_depth_m must be a number \\(in m\\), got 'deep'"),
              ({"seed_range_m": 0.0}, "seed_range_m must be positive, got 0 m"),
              ({"owtt_s": float("nan")}, "owtt_s must be finite")]
     good = {"source_depth_m": 30.0, "receiver_depth_m": 30.0, "seed_range_m": 2000.0, "owtt_s": 1.4}

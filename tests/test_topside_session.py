@@ -70,17 +70,18 @@ def test_a_second_ctrl_d_leaves_even_with_a_prepared_message(tmp_path, options):
     assert "leaving: EnvironmentSelect (switch to set eeof_itp_2013) was not sent" in err.getvalue()
 
 
-def test_port_with_a_bad_device_keeps_the_console_as_it_was(tmp_path, options):
-    options.modem_id = 16  # no $CCCFQ query: the failure is opening the device itself
+@pytest.mark.parametrize("modem_id", [16, None])  # told the id, or to learn it in the handshake: the open fails first
+def test_port_with_a_bad_device_keeps_the_console_as_it_was(tmp_path, options, modem_id):
+    options.modem_id = modem_id
     options.json = True
     out, err = io.StringIO(), io.StringIO()
     console = Console(options, ScriptUI(False, err, json_lines=True), out=out, err=err)
     assert console.execute("cast 2") and console.execute("select-set eeof_itp_2013")
     cast, prepared = console.cast, console.prepared
-    console.options.modem_id = None  # asks the modem its id: opening the device fails first
     assert not console.execute(f"port {tmp_path / 'no-such-tty'}")
     record = json.loads(err.getvalue().splitlines()[-1])
     assert record["kind"] == "LinkError" and record["error"].startswith(f"port {tmp_path / 'no-such-tty'} not attached")
+    assert "cannot open the topside modem port" in record["error"] and "no-such-tty" in record["error"]
     assert console.link is None and console.cast is cast and console.prepared is prepared
     assert not console.execute("port")  # usage
     assert "usage: port DEVICE" in json.loads(err.getvalue().splitlines()[-1])["error"]

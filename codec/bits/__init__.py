@@ -2,7 +2,8 @@
 
 from .auth import Authenticator, ReplayGuard
 from .fields import Policy
+from .keyfile import KeyFileError, read_key, write_key
 from .message import Codec, Decoded
 from .schema import MessageSchema, SchemaSet, load_schema, loads_schema
 
-__all__ = ["Authenticator", "ReplayGuard", "Policy", "Codec", "Decoded", "MessageSchema", "SchemaSet", "load_schema", "loads_schema"]
+__all__ = ["Authenticator", "ReplayGuard", "KeyFileError", "read_key", "write_key", "Policy", "Codec", "Decoded", "MessageSchema", "SchemaSet", "load_schema", "loads_schema"]

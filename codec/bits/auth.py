@@ -37,6 +37,11 @@ class ReplayGuard:
 
 
 class Authenticator:
+    """HMAC-SHA256 tags on encoded messages, truncated to `tag_bits`: `sign` appends one, `tag_matches` checks
+    one. The tag binds the message's bytes and the full decoded times of its `dccl.time` fields (`bound_times`), so a
+    recording replayed a day later does not verify; `guard` (a `ReplayGuard`) refuses stale sequence numbers per
+    `sender_field`. Keys shorter than 16 bytes are refused."""
+
     def __init__(self, key: bytes, tag_bits: int = 32, guard: ReplayGuard | None = None, sender_field: str | None = None):
         if len(key) < 16:
             raise CodecError("authentication keys must be at least 16 bytes")

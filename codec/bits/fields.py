@@ -21,6 +21,9 @@ from .bitio import BitReader, BitWriter, ceil_log2
 
 
 class Policy(enum.Enum):
+    """What a field codec does with a value outside its bounds (see the module docstring): STRICT raises, CLAMP
+    moves it onto the nearest bound, DCCL does what DCCL's non-strict mode does."""
+
     STRICT = "strict"
     CLAMP = "clamp"
     DCCL = "dccl"

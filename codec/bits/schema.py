@@ -56,6 +56,9 @@ class FieldDef:
 
 @dataclass
 class MessageSchema:
+    """One message of a schema file: name, DCCL id, size bound (bytes), codec version and its fields in wire
+    order; `omit_id` leaves the id out of the frame, `sequence_field` names the field the replay guard orders by."""
+
     name: str
     id: int | None
     max_bytes: int | None
@@ -100,6 +103,7 @@ def load_schema(*paths: str | Path) -> SchemaSet:
 
 
 def loads_schema(text: str, source: str = "<string>") -> SchemaSet:
+    """A `SchemaSet` from the text of a TOML schema file; `source` names it in a `SchemaError`."""
     try:
         document = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

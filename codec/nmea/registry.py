@@ -214,6 +214,7 @@ TABLE: dict[str, SentenceSpec] = _load_table()
 
 
 def spec_for(address: str) -> SentenceSpec | None:
+    """The sentence table's layout for an address such as "CACST", or None for a sentence the table lacks."""
     return TABLE.get(address)
 
 

@@ -32,11 +32,14 @@ UNCHECKSUMMED = frozenset({"CABBD"})
 
 
 class Checksum(enum.Enum):
+    """How `parse` treats a sentence's checksum."""
+
     REQUIRE = "require"  # a valid XOR or CRC-32 checksum must be present
     ALLOW_MISSING = "allow-missing"  # no `*` is accepted; a present checksum must still be valid
 
 
 def xor_checksum(body: str) -> int:
+    """The NMEA 0183 checksum of a sentence body (between `$` and `*`): the XOR of its bytes."""
     value = 0
     for byte in body.encode("latin-1"):
         value ^= byte
@@ -57,6 +60,7 @@ _CRC32_TABLE = _crc32_table()
 
 
 def crc32_checksum(body: str) -> int:
+    """The CRC-32 of a sentence body (between `$` and `*`), as the Micro-Modem's `*XXXXXXXX` checksums have it."""
     crc = 0xFFFFFFFF
     for byte in body.encode("latin-1"):
         crc = (crc >> 8) ^ _CRC32_TABLE[(crc ^ byte) & 0xFF]

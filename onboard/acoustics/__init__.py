@@ -19,6 +19,7 @@ _MODULES = {
     "gvel": ("GroupVelocityConfig", "GroupVelocityEstimate", "estimate_group_velocity", "receiver_grid",
              "bounce_means", "CRITERIA"),
     "errors": ("AcousticsError", "VirtualOceanFileError", "ProfileError", "GeometryError", "RayTraceConfigError"),
+    "_checks": ("check_depth", "check_positive"),
 }
 _WHERE = {name: module for module, names in _MODULES.items() for name in names}
 __all__ = sorted(_WHERE)

@@ -146,3 +146,9 @@ def _unit(unit: str) -> str:
 
 def _in(unit: str) -> str:
     return f" (in {unit})" if unit else ""
+
+
+# Exported through the package's door as check_depth / check_positive: the Virtual Ocean checks its arguments with the
+# very rules (and messages) the acoustic core uses.
+check_depth = depth
+check_positive = positive

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from ..errors import OnboardError
 
-class AcousticsError(Exception):
+
+class AcousticsError(OnboardError):
     """Root of every error the acoustic core raises."""
 
 

@@ -1,4 +1,5 @@
-"""The vehicle daemon: modem session, environment state, ranging, navigation and recording.
+"""The vehicle daemon: environment state, ranging, navigation and recording, on the Micro-Modem driver
+(`onboard.modem`).
 
 One door: import the public names from here (`from onboard.daemon import EnvironmentKeeper`).
 Each name is on its own line so that parallel additions merge cleanly.
@@ -59,24 +60,6 @@ __all__ = [
     "sequence_is_newer",
     "weight_bounds",
     "weights_hash16",
-]
-
-# --- the Micro-Modem driver: a sans-I/O session (session.py, transitions.py, events.py) behind a serial loop (link.py)
-from .errors import LocalProtocolError, ModemError, SendError, SessionConfigError  # noqa: E402
-from .events import (ClockReport, CommandFailed, Connected, Disconnected, ErrorReport, Event, HandshakeFailed,  # noqa: E402
-                     MalformedLine, ModemNotResponding, ModemRebooted, RawLine, Ready, Reception, RxFrame, SendDone,
-                     SendFailed, SrcMismatch, UndecodableFrame, UnknownSentence)
-from .link import SerialLink  # noqa: E402
-from .session import COUNTERS, RATES, ModemSession, Priority  # noqa: E402
-from .session_config import SessionConfig, TxWindow  # noqa: E402
-from .transitions import Link, Rx, Tx  # noqa: E402
-
-__all__ += [
-    "ModemSession", "SessionConfig", "TxWindow", "Priority", "RATES", "COUNTERS", "Link", "Tx", "Rx", "SerialLink",
-    "ModemError", "SessionConfigError", "SendError", "LocalProtocolError",
-    "Event", "Connected", "Disconnected", "Ready", "HandshakeFailed", "SrcMismatch", "ClockReport", "ModemRebooted",
-    "CommandFailed", "ModemNotResponding", "ErrorReport", "SendDone", "SendFailed", "Reception", "RxFrame",
-    "UndecodableFrame", "MalformedLine", "UnknownSentence", "RawLine",
 ]
 
 # --- ranging: OWTT -> range inside a time budget, on the Virtual Ocean's cached ray tables (ranging.py)

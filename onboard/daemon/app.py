@@ -24,22 +24,18 @@ import signal
 import time
 from pathlib import Path
 
-from codec.bits import Authenticator, Codec
+from codec.bits import Authenticator, Codec, read_key
 from codec.messages import load_project_messages
 
+from ..modem import (Connected, Disconnected, Link, MalformedLine, ModemSession, Priority, RawLine, Ready, Reception,
+                     SendDone, SendFailed, SerialLink, SessionConfig, TxWindow, UndecodableFrame, UnknownSentence)
 from ..ocean import VirtualOcean, ray_tables
 from .config import ConfigError, DaemonConfig
-from .events import Connected, Disconnected, MalformedLine, RawLine, Ready, Reception, SendDone, SendFailed, UndecodableFrame, UnknownSentence
 from .instance import InstanceError, StateDirLock
 from .jsonlog import log_event
-from .keyfile import read_key
-from .link import SerialLink
 from .pipeline import BeaconReception, Refused, SocketLineRefused, VehiclePipeline
 from .ranging import Ranger
 from .recorder import Recorder, RecorderError
-from .session import ModemSession, Priority
-from .session_config import SessionConfig, TxWindow
-from .transitions import Link
 from .sockets import JsonLineServer, StatusServer
 from .state import EnvironmentKeeper, EnvironmentState, StateStore, load_eof_sets, ocean_of, weight_bounds
 

@@ -20,12 +20,14 @@ import numbers
 from functools import lru_cache
 from statistics import NormalDist
 
+from .errors import DaemonError
+
 __all__ = ["chi2_quantile", "ChiSquareError"]
 
 _NORMAL = NormalDist()
 
 
-class ChiSquareError(ValueError):
+class ChiSquareError(DaemonError, ValueError):
     """A chi-square quantile was asked for outside its domain; the message names the value."""
 
 

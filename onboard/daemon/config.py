@@ -24,7 +24,7 @@ import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from ..acoustics.errors import AcousticsError
+from .errors import DaemonError
 
 __all__ = ["ConfigError", "DaemonConfig", "ModemConfig", "EnvironmentConfig", "RangingConfig", "ScheduleConfig",
            "BeaconSpec", "BeaconTiming", "TimingRule", "PPS", "NavigationConfig", "PathsConfig", "SecurityConfig", "load_config"]
@@ -39,7 +39,7 @@ MAX_OFFSET_M = 1.0e6  # positions: within 1000 km of the camp (the frame is a lo
 PPS = "pps"  # `slot = "pps"`: any PPS edge, the BeaconPing's own time choosing which
 
 
-class ConfigError(AcousticsError):
+class ConfigError(DaemonError):
     """The daemon's configuration file is missing, unreadable or has a bad value."""
 
     def __init__(self, path: str | Path, key: str, problem: str):

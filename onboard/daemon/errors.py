@@ -1,27 +1,14 @@
-"""The modem driver's exception family. Remote trouble (line noise, a silent modem) is never raised: it becomes an
-event and a counter. These are raised only for a bad configuration or a caller's mistake."""
+"""The root of the daemon's errors, `DaemonError` (an `OnboardError`). The errors themselves live beside the code that
+raises them: `ConfigError` (config.py), `StateError` and its kin (state.py), `InstanceError` (instance.py),
+`NavigationError` (navigation.py), `ChiSquareError` (chisquare.py), `RangingError` (ranging.py), `RecorderError`
+(recorder.py), `StatusReplyError` (sockets.py)."""
 
 from __future__ import annotations
 
+from ..errors import OnboardError
 
-class ModemError(Exception):
-    """Root of the modem driver's errors."""
-
-
-class SessionConfigError(ModemError, ValueError):
-    """The session configuration is invalid; `key` names the offending setting."""
-
-    def __init__(self, key: str, message: str):
-        super().__init__(f"modem config {key}: {message}")
-        self.key = key
+__all__ = ["DaemonError"]
 
 
-class SendError(ModemError, ValueError):
-    """A `send()` request the modem cannot carry (rate, frame count or size, destination)."""
-
-
-class LocalProtocolError(ModemError, RuntimeError):
-    """The session was asked to do something its state does not allow (our bug, or a caller's), never line noise."""
-
-
-__all__ = ["ModemError", "SessionConfigError", "SendError", "LocalProtocolError"]
+class DaemonError(OnboardError):
+    """Root of every error of `onboard.daemon`."""

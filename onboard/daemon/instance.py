@@ -16,12 +16,14 @@ import os
 import socket
 from pathlib import Path
 
-__all__ = ["InstanceError", "StateDirLock", "flock_holder", "check_socket_free"]
+from .errors import DaemonError
+
+__all__ = ["InstanceError", "StateDirLock", "check_socket_free"]
 
 LOCK_NAME = "daemon.lock"
 
 
-class InstanceError(Exception):
+class InstanceError(DaemonError):
     """Another process holds what this daemon needs; names the resource and, where known, the holder's PID."""
 
     def __init__(self, resource: str | Path, problem: str, holder_pid: int | None = None):
@@ -61,23 +63,6 @@ def _pid_in(fd: int) -> int | None:
         return int(text) if text.isdigit() else None
     except OSError:
         return None
-
-
-def flock_holder(path: str | Path, locks_file: str = "/proc/locks") -> int | None:
-    """The PID holding an flock on `path` (a device), from the kernel's lock table; None if unknown."""
-    try:
-        st = os.stat(path)
-        table = Path(locks_file).read_text()
-    except OSError:
-        return None
-    wanted = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
-    for line in table.splitlines():
-        fields = line.split()
-        # "1: FLOCK  ADVISORY  WRITE 12345 00:05:123 0 EOF" (a blocked waiter has "->" after the number)
-        fields = [f for f in fields if f != "->"]
-        if len(fields) >= 6 and fields[1] == "FLOCK" and fields[5] == wanted and fields[4].isdigit():
-            return int(fields[4])
-    return None
 
 
 def check_socket_free(path: Path | str) -> None:

@@ -57,12 +57,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from .chisquare import chi2_quantile
+from .errors import DaemonError
 
 __all__ = ["NavigatorConfig", "NavEstimate", "NavCounters", "RangeUpdate", "FixUpdate", "Navigator", "NavigationError",
            "horizontal_from_slant"]
 
 
-class NavigationError(ValueError):
+class NavigationError(DaemonError, ValueError):
     """A navigation call was used wrongly (not initialised, bad configuration, bad beacon position)."""
 
 
@@ -135,6 +136,8 @@ class NavEstimate:
 
 @dataclass
 class NavCounters:
+    """What the navigator did with its inputs, by outcome (each field says what it counts); they add up."""
+
     accepted: int = 0  # ranges fused by the EKF
     gated: int = 0  # ranges refused by the innovation gate
     stale: int = 0  # ranges older than the filter time by more than max_lag_s

@@ -48,6 +48,7 @@ from dataclasses import dataclass
 
 from ..acoustics.gvel import CRITERIA, GroupVelocityConfig, GroupVelocityEstimate
 from ..ocean import VirtualOcean
+from .errors import DaemonError
 
 __all__ = ["Ranger", "RangeRequest", "RangeRecord", "RangerStats", "RangingError", "RangeRequestError",
            "FALLBACKS", "REASONS"]
@@ -58,7 +59,7 @@ RT_PRIORITY = 1  # SCHED_RR: above every normal thread, below the kernel's own r
 NICE = -10
 
 
-class RangingError(Exception):
+class RangingError(DaemonError):
     """Root of the errors of the ranging stage."""
 
 

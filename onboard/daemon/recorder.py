@@ -32,6 +32,8 @@ from typing import Iterable, Iterator
 import msgpack
 import numpy as np
 
+from .errors import DaemonError
+
 __all__ = ["LOG_FORMAT", "LOG_VERSION", "RecordKind", "KINDS", "RecorderError", "LogFormatError", "Recorder",
            "Record", "TailStatus", "LogReader", "utc_iso"]
 
@@ -72,7 +74,7 @@ KINDS: dict[str, RecordKind] = {k.name: k for k in (
 )}
 
 
-class RecorderError(Exception):
+class RecorderError(DaemonError):
     """A record cannot be written (unknown kind, missing field, a value msgpack cannot hold, a disk error)."""
 
 
@@ -225,6 +227,8 @@ class Recorder:
 
 @dataclass(frozen=True)
 class Record:
+    """One record read back from a daemon log: its kind, monotonic and UTC time (s), values, and where it is."""
+
     kind: str
     mono_s: float
     utc_s: float

@@ -27,6 +27,7 @@ import socket
 from collections.abc import Callable
 from pathlib import Path
 
+from .errors import DaemonError
 from .instance import check_socket_free
 from .jsonlog import jsonable
 
@@ -203,7 +204,7 @@ class StatusServer:
         _unlink_if_ours(self.path, self._inode)
 
 
-class StatusReplyError(ValueError):
+class StatusReplyError(DaemonError, ValueError):
     """What came back on a status socket is no health report (another program listens there, or it was cut)."""
 
 

@@ -53,6 +53,7 @@ from codec.messages import load_project_messages
 from ..ocean import VirtualOcean, weights_hash16
 from onboard.acoustics.errors import AcousticsError
 from onboard.acoustics.vofile import EofSet, is_other_netcdf, read_vo_file
+from .errors import DaemonError
 
 __all__ = [
     "ACK_RESULTS",
@@ -87,7 +88,7 @@ BAD_STATE_POLICIES = ("refuse", "previous", "config")  # what to start from when
 DEFAULT_KDE_MARGIN = 0.1  # fraction of each EOF's KDE grid width allowed beyond either end (see weight_bounds)
 
 
-class StateError(Exception):
+class StateError(DaemonError):
     """Root of the environment-state errors."""
 
 

@@ -22,7 +22,7 @@ from hil import running  # noqa: E402
 
 from codec.bits import Authenticator, Codec  # noqa: E402
 from codec.messages import load_project_messages  # noqa: E402
-from onboard.daemon import Priority, RawLine, Ready, Reception, SendDone, SerialLink, ModemSession, SessionConfig  # noqa: E402
+from onboard.modem import Priority, RawLine, Ready, Reception, SendDone, SerialLink, ModemSession, SessionConfig  # noqa: E402
 
 KEY = b"virtual-ocean-test-key-0123456789"  # the key the tests verify the EnvironmentUpdate with
 SPEED = 5.0

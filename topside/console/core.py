@@ -46,6 +46,9 @@ class UI(Protocol):
 
 @dataclass
 class Options:
+    """The console's settings, from `vo topside`'s options: data and VO folders, state and output folders, the
+    modem port and key file, the vehicle's id, Ack timeout and retries, the transmit window, output mode."""
+
     data_dir: Path
     vo_dir: Path
     state_dir: Path = field(default_factory=default_state_dir)
@@ -53,7 +56,7 @@ class Options:
     port: str | None = None
     key_file: Path | None = None
     vehicle_id: int = 1
-    modem_id: int | None = None  # the topside modem's own id; None: asked from the modem ($CCCFQ,SRC)
+    modem_id: int | None = None  # the topside modem's own id; None: learned in the driver's handshake ($CCCFQ,SRC)
     ack_timeout_s: float = 60.0
     retries: int = 2
     tx_window: object = None  # onboard.daemon.TxWindow: the topside modem's own TDMA slot; None: send at once
@@ -66,6 +69,9 @@ class Options:
 
 
 class Console:
+    """The TDA console's state and commands, without a terminal: `execute(line)` runs one command (cast, rank,
+    choose, send, port, ...) and reports through its `UI`; the prompt_toolkit app and script mode both drive it."""
+
     def __init__(self, options: Options, ui: UI, out: TextIO | None = None, err: TextIO | None = None):
         self.options = options
         self.ui = ui

@@ -4,6 +4,8 @@ screen, and the session goes on (a script stops with EXIT_INTERNAL)."""
 
 from __future__ import annotations
 
+from ..errors import TopsideError
+
 # Exit statuses of `vo topside`, documented in `vo topside --help` and README. A script that drives the console
 # must tell "the command failed" (e.g. no Ack: try again) from "the console was called wrongly" (fix the call) and
 # from "the console has a bug" (report it, with the log): each has its own number, and a crash is never 1.
@@ -24,7 +26,7 @@ EXIT_STATUS_TEXT = (
 )
 
 
-class ConsoleError(Exception):
+class ConsoleError(TopsideError):
     """Root of every error a console command reports (printed as `error: ...`, the console goes on)."""
 
 
@@ -84,7 +86,7 @@ class UnsendableRow(ConsoleError):
         self.high_mps = high_mps
 
 
-class StateFileError(ConsoleError):
+class SequenceFileError(ConsoleError):
     """The console's state file (the outgoing sequence number) cannot be read or written."""
 
 

@@ -1,4 +1,4 @@
-"""The topside modem link: the onboard Micro-Modem driver (`onboard.daemon`: a sans-I/O `ModemSession` behind a
+"""The topside modem link: the onboard Micro-Modem driver (`onboard.modem`: a sans-I/O `ModemSession` behind a
 pyserial `SerialLink`) run in one thread, with what the console needs on top.
 
 The thread owns the port: it polls the link, keeps the link state and the modem clock, and decodes every
@@ -17,14 +17,10 @@ import time
 from dataclasses import dataclass
 from typing import Callable
 
-import serial
-
 from codec.errors import CodecError
-from codec.nmea import Checksum, LineFramer, NmeaError, build, encode_line, parse_typed
-from onboard.daemon import (ClockReport, CommandFailed, Connected, Disconnected, ErrorReport, HandshakeFailed,
-                            ModemNotResponding, ModemSession, Priority, Ready, Reception, SendDone, SendFailed,
-                            SerialLink, SessionConfig, SrcMismatch)
-from onboard.daemon.errors import ModemError
+from onboard.modem import (ClockReport, CommandFailed, Connected, Disconnected, ErrorReport, HandshakeFailed,
+                           ModemError, ModemNotResponding, ModemSession, Priority, Ready, Reception, SendDone,
+                           SendFailed, SerialLink, SessionConfig, SrcMismatch)
 
 from .errors import LinkError
 from .messages import RATE
@@ -43,29 +39,6 @@ class Received:
     values: dict
     authenticated: bool
     wall_s: float  # monotonic time it was heard
-
-
-def query_modem_id(url: str, timeout_s: float = 3.0) -> int:
-    """Ask the modem for its SRC ($CCCFQ,SRC -> $CACFG,SRC,n) before the session starts, which must know it."""
-    try:
-        port = serial.serial_for_url(url, BAUD, timeout=0.1)
-    except (serial.SerialException, OSError) as exc:
-        raise LinkError(f"cannot open the topside modem port {url}: {exc}") from None
-    framer = LineFramer()
-    try:
-        port.write(encode_line(build("CCCFQ", None, "xor", name="SRC")))
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            for line in framer.feed(port.read(4096)):
-                try:
-                    typed = parse_typed(line, Checksum.REQUIRE)
-                except NmeaError:
-                    continue
-                if getattr(typed, "sentence_name", "") == "CACFG" and typed.name == "SRC":
-                    return int(typed.value)
-    finally:
-        port.close()
-    raise LinkError(f"the modem on {url} did not tell its id ($CCCFQ,SRC) within {timeout_s:g} s; give --modem-id")
 
 
 class ModemLink:
@@ -97,14 +70,19 @@ class ModemLink:
 
     def open(self, timeout_s: float = 5.0) -> None:
         """Start the driver; returns when the handshake is done, or after `timeout_s` with the state telling why not."""
-        if self.src is None:
-            self.src = query_modem_id(self.url)
         try:
             self.session = ModemSession(SessionConfig(modem_id=self.src, tx_window=self.tx_window), codec=self.builder.plain)
         except ModemError as exc:
             raise LinkError(f"topside modem: {exc}") from None
         self.serial = SerialLink(self.url, BAUD, self.session)
         self.state = "opening"
+        first = self.serial.poll(0.0)  # the first open, here: a device that cannot be opened is the operator's to fix
+        if not self.serial.is_open:
+            problem = self.serial.last_error
+            self.serial.close()
+            raise LinkError(f"cannot open the topside modem port {self.url}: {problem}")
+        for event in first:
+            self._event(event)
         self._thread = threading.Thread(target=self._run, name="topside-modem", daemon=True)
         self._thread.start()
         self._wait(lambda: self.state == "ready", timeout_s)
@@ -144,6 +122,7 @@ class ModemLink:
             self.state = "handshake"
         elif isinstance(event, Ready):
             self.state = "ready"
+            self.src = event.modem_id  # learned in the handshake when the console was not told it
         elif isinstance(event, Disconnected):
             self.state = f"lost: {event.reason}"
             self.notice(f"topside modem port lost ({event.reason}); reopening")

@@ -14,7 +14,7 @@ from codec.bits import Authenticator, Codec
 from codec.errors import CodecError
 from codec.messages import load_project_messages
 
-from onboard.daemon.keyfile import KeyFileError, read_key as read_key_file
+from codec.bits import KeyFileError, read_key as read_key_file
 
 from .errors import ConsoleError
 
@@ -49,7 +49,7 @@ class Prepared:
 
 
 def read_key(path) -> bytes:
-    """The shared key file, read exactly as the vehicle reads it (`onboard.daemon.keyfile`)."""
+    """The shared key file, read exactly as the vehicle reads it (`codec.bits.read_key`)."""
     try:
         return read_key_file(path)
     except KeyFileError as exc:

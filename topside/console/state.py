@@ -12,7 +12,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from .errors import StateFileError
+from .errors import SequenceFileError
 
 SEQUENCE_MODULUS = 256  # the messages' 8-bit `sequence` field (codec/messages/environment.toml)
 
@@ -45,10 +45,10 @@ class SequenceStore:
         try:
             value = json.loads(self.path.read_text())["next_sequence"]
         except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise StateFileError(f"{self.path}: cannot read the outgoing sequence number ({exc}); fix or delete it"
+            raise SequenceFileError(f"{self.path}: cannot read the outgoing sequence number ({exc}); fix or delete it"
                                  " (the vehicle's VehicleStatus then tells the console its last sequence)") from None
         if not isinstance(value, int) or not 0 <= value < SEQUENCE_MODULUS:
-            raise StateFileError(f"{self.path}: next_sequence must be an integer in 0..{SEQUENCE_MODULUS - 1}, got {value!r}")
+            raise SequenceFileError(f"{self.path}: next_sequence must be an integer in 0..{SEQUENCE_MODULUS - 1}, got {value!r}")
         return value
 
     def _save(self) -> None:
@@ -61,7 +61,7 @@ class SequenceStore:
                 os.fsync(handle.fileno())
             os.replace(tmp, self.path)
         except OSError as exc:
-            raise StateFileError(f"{self.path}: cannot write the outgoing sequence number: {exc}") from None
+            raise SequenceFileError(f"{self.path}: cannot write the outgoing sequence number: {exc}") from None
 
     def allocate(self) -> int:
         """Take the next number for a message about to be sent; persisted before it is returned."""

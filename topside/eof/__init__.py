@@ -5,7 +5,7 @@ profile on any Dask scheduler.
 """
 
 from .build import BuildConfig, EofBuild, build_from_profiles, build_in_memory, choose_k, orient, project_weights
-from .errors import ConfigError, EofError, InputFormatError, TooFewProfilesError, TrainingSetError
+from .errors import BuildConfigError, EofError, InputFormatError, TooFewProfilesError, TrainingSetError
 from .grid import ICEX20_LEVELS_M, grid_sound_speed
 from .profiles import Profiles
 from .qc import QcConfig, QcCounts, clean_profiles
@@ -14,7 +14,7 @@ from .synthetic import SyntheticSource
 
 __all__ = [
     "BuildConfig", "EofBuild", "build_from_profiles", "build_in_memory", "choose_k", "orient", "project_weights",
-    "ConfigError", "EofError", "InputFormatError", "TooFewProfilesError", "TrainingSetError",
+    "BuildConfigError", "EofError", "InputFormatError", "TooFewProfilesError", "TrainingSetError",
     "ICEX20_LEVELS_M", "grid_sound_speed", "Profiles", "QcConfig", "QcCounts", "clean_profiles",
     "CsvSource", "ItpSource", "MultiSource", "NetcdfSource", "open_source", "write_profiles_netcdf",
     "SyntheticSource",

@@ -22,7 +22,7 @@ import numpy as np
 
 from onboard.acoustics.vofile import EofSet
 
-from .errors import ConfigError, TrainingSetError
+from .errors import BuildConfigError, TrainingSetError
 
 __all__ = ["kmeans_profiles", "inverse_kde_sampler", "bootstrap_weights", "ray_cloud", "KMeansCluster", "RayCloud", "parse_range"]
 
@@ -37,7 +37,7 @@ def parse_range(text: str) -> np.ndarray:
             return np.arange(start, stop + 0.5 * step, step)
         return np.array([float(v) for v in text.split(",") if v.strip()])
     except ValueError:
-        raise ConfigError("range", text, "expected START:STEP:STOP with STEP > 0, or comma-separated numbers") from None
+        raise BuildConfigError("range", text, "expected START:STEP:STOP with STEP > 0, or comma-separated numbers") from None
 
 
 @dataclass(frozen=True)
@@ -64,11 +64,11 @@ def kmeans_profiles(values: np.ndarray, profile_id: np.ndarray, time: np.ndarray
     from scipy.cluster.vq import kmeans2
 
     if k < 1:
-        raise ConfigError("clusters", k, "must be at least 1")
+        raise BuildConfigError("clusters", k, "must be at least 1")
     # The levels above the cut-off that at least half the profiles reach (casts start near 2 m, not at 0 m).
     above = (eof_set.depth_m <= cutoff_m) & (np.mean(np.isfinite(values), axis=0) >= 0.5)
     if above.sum() < 2:
-        raise ConfigError("cutoff", cutoff_m, f"leaves {int(above.sum())} levels of the VO file above it with data")
+        raise BuildConfigError("cutoff", cutoff_m, f"leaves {int(above.sum())} levels of the VO file above it with data")
     data = values[:, above]
     complete = np.all(np.isfinite(data), axis=1)
     if complete.sum() < k:
@@ -113,7 +113,7 @@ def inverse_kde_sampler(kde_x: np.ndarray, kde_f: np.ndarray):
 def bootstrap_weights(eof_set: EofSet, n: int, seed: int = 0) -> np.ndarray:
     """(n, K) weights, each EOF's drawn independently through its inverse KDE CDF."""
     if n < 1:
-        raise ConfigError("bootstrap", n, "must be at least 1")
+        raise BuildConfigError("bootstrap", n, "must be at least 1")
     rng = np.random.default_rng(seed)
     u = rng.uniform(size=(n, eof_set.num_eofs))
     return np.column_stack([inverse_kde_sampler(eof_set.kde_weight_mps[e], eof_set.kde_density[e])(u[:, e])

@@ -49,7 +49,7 @@ import numpy as np
 
 from onboard.acoustics.vofile import EofSet
 
-from .errors import ConfigError, TooFewProfilesError, TrainingSetError
+from .errors import BuildConfigError, TooFewProfilesError, TrainingSetError
 from .grid import ICEX20_LEVELS_M, check_levels, grid_sound_speed
 from .profiles import Profiles
 from .qc import QcConfig, QcCounts, clean_profiles
@@ -91,23 +91,23 @@ class BuildConfig:
         for name in ("min_level_coverage", "min_profile_coverage"):
             value = getattr(self, name)
             if not 0.0 < value <= 1.0:
-                raise ConfigError(name, value, "must be a fraction in (0, 1]")
+                raise BuildConfigError(name, value, "must be a fraction in (0, 1]")
         if self.outlier_sigma < 0:
-            raise ConfigError("outlier_sigma", self.outlier_sigma, "must be >= 0 (0 disables the test)")
+            raise BuildConfigError("outlier_sigma", self.outlier_sigma, "must be >= 0 (0 disables the test)")
         if self.k is not None and self.k < 1:
-            raise ConfigError("k", self.k, "must be at least 1")
+            raise BuildConfigError("k", self.k, "must be at least 1")
         if not 0.0 < self.variance_target <= 1.0:
-            raise ConfigError("variance_target", self.variance_target, "must be a fraction in (0, 1]")
+            raise BuildConfigError("variance_target", self.variance_target, "must be a fraction in (0, 1]")
         if self.max_k < 1:
-            raise ConfigError("max_k", self.max_k, "must be at least 1")
+            raise BuildConfigError("max_k", self.max_k, "must be at least 1")
         if self.smoothing not in SMOOTHERS:
-            raise ConfigError("smoothing", self.smoothing, f"choose one of {SMOOTHERS}")
+            raise BuildConfigError("smoothing", self.smoothing, f"choose one of {SMOOTHERS}")
         if not 0.0 <= self.smoothing_factor < 1.0:
-            raise ConfigError("smoothing_factor", self.smoothing_factor, "must be in [0, 1)")
+            raise BuildConfigError("smoothing_factor", self.smoothing_factor, "must be in [0, 1)")
         if self.kde_points < 10:
-            raise ConfigError("kde_points", self.kde_points, "need at least 10 points")
+            raise BuildConfigError("kde_points", self.kde_points, "need at least 10 points")
         if self.edge_tolerance_m < 0:
-            raise ConfigError("edge_tolerance_m", self.edge_tolerance_m, "must be >= 0 m")
+            raise BuildConfigError("edge_tolerance_m", self.edge_tolerance_m, "must be >= 0 m")
 
     def as_dict(self) -> dict:
         out = asdict(self)
@@ -363,6 +363,8 @@ class KRule:
 
 
 def choose_k(eigenvalues: np.ndarray, profiles: int, config: BuildConfig) -> KRule:
+    """How many EOFs to keep: the configured K, or the smallest of the variance target, North's rule of thumb
+    (eigenvalues not separated by their sampling error), the rank the profiles allow and `max_k`; with the reason."""
     lam = np.asarray(eigenvalues, dtype=np.float64)
     total = lam.sum()
     if not total > 0:

@@ -31,7 +31,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import BuildConfigError
 from .profiles import Profiles
 from .qc import QcConfig, QcCounts, clean_profiles
 
@@ -57,13 +57,13 @@ class DuctConfig:
         self.qc.validate()
         for name in ("resolution_m", "spacing_m", "sld_threshold_kgm3", "mld_threshold_kgm3"):
             if not getattr(self, name) > 0:
-                raise ConfigError(name, getattr(self, name), "must be positive")
+                raise BuildConfigError(name, getattr(self, name), "must be positive")
         if self.prominence_mps < 0:
-            raise ConfigError("prominence_mps", self.prominence_mps, "must be >= 0 m/s")
+            raise BuildConfigError("prominence_mps", self.prominence_mps, "must be >= 0 m/s")
         for name in ("search_m", "required_m"):
             low, high = getattr(self, name)
             if not 0 <= low < high:
-                raise ConfigError(name, (low, high), "needs 0 <= MIN < MAX (m)")
+                raise BuildConfigError(name, (low, high), "needs 0 <= MIN < MAX (m)")
 
 
 @dataclass(frozen=True)

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from ..errors import TopsideError
 
-class EofError(Exception):
+
+class EofError(TopsideError):
     """Root of every error raised by `topside.eof`."""
 
 
@@ -22,7 +24,7 @@ class TrainingSetError(EofError):
     """The profiles that survive quality control cannot support the requested EOF set (too few, no coverage...)."""
 
 
-class ConfigError(EofError):
+class BuildConfigError(EofError):
     """A build, duct or benchmark setting is outside its meaningful range; names the setting and the value."""
 
     def __init__(self, setting: str, value, problem: str):

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import BuildConfigError
 from .profiles import Profiles
 
 __all__ = ["ICEX20_LEVELS_M", "default_max_gap_m", "grid_sound_speed", "check_levels"]
@@ -27,9 +27,9 @@ _KEY_SCALE = 20000.0  # > any depth passed by QC (12000 m): keys profile * scale
 def check_levels(levels_m) -> np.ndarray:
     levels = np.asarray(levels_m, dtype=np.float64)
     if levels.ndim != 1 or levels.size < 2:
-        raise ConfigError("levels", levels_m, "need at least 2 depth levels")
+        raise BuildConfigError("levels", levels_m, "need at least 2 depth levels")
     if not np.all(np.isfinite(levels)) or np.any(np.diff(levels) <= 0) or levels[0] < 0 or levels[-1] >= _KEY_SCALE:
-        raise ConfigError("levels", levels.tolist(), f"depths must be finite, strictly increasing, within 0..{_KEY_SCALE:g} m")
+        raise BuildConfigError("levels", levels.tolist(), f"depths must be finite, strictly increasing, within 0..{_KEY_SCALE:g} m")
     return levels
 
 

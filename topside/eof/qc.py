@@ -30,7 +30,7 @@ import numpy as np
 
 from onboard.acoustics.soundspeed import EQUATIONS, SoundSpeedRangeWarning
 
-from .errors import ConfigError
+from .errors import BuildConfigError
 from .profiles import Profiles, merge_counts
 
 __all__ = ["QcConfig", "QcCounts", "clean_profiles"]
@@ -54,15 +54,15 @@ class QcConfig:
 
     def validate(self) -> None:
         if self.nonmonotonic not in ("sort", "reject"):
-            raise ConfigError("nonmonotonic", self.nonmonotonic, "choose 'sort' or 'reject'")
+            raise BuildConfigError("nonmonotonic", self.nonmonotonic, "choose 'sort' or 'reject'")
         if self.equation not in EQUATIONS:
-            raise ConfigError("equation", self.equation, f"choose one of {sorted(EQUATIONS)}")
+            raise BuildConfigError("equation", self.equation, f"choose one of {sorted(EQUATIONS)}")
         if not self.bin_m > 0:
-            raise ConfigError("bin_m", self.bin_m, "must be positive (m)")
+            raise BuildConfigError("bin_m", self.bin_m, "must be positive (m)")
         for name in ("depth_range_m", "temperature_range_c", "salinity_range_psu", "sound_speed_range_mps"):
             low, high = getattr(self, name)
             if not low < high:
-                raise ConfigError(name, (low, high), "the lower bound must be below the upper bound")
+                raise BuildConfigError(name, (low, high), "the lower bound must be below the upper bound")
 
 
 @dataclass

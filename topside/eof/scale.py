@@ -24,7 +24,7 @@ from .build import (
     EofBuild, assemble, decompose_gram, finish_shapes, kde_density, make_kde_plan, make_plan, task_kde,
     task_level_stats, task_mean_gram, task_weight_stats,
 )
-from .errors import ConfigError, EofError
+from .errors import BuildConfigError, EofError
 
 __all__ = ["build_on_dask", "LOCAL_SCHEDULERS"]
 
@@ -110,7 +110,7 @@ def build_on_dask(source, config, scheduler: str = "threads", profiles_per_chunk
         raise EofError("--dask needs the scale extra: pip install '.[scale]'") from None
     config.validate()
     if profiles_per_chunk < 1:
-        raise ConfigError("profiles_per_chunk", profiles_per_chunk, "must be at least 1")
+        raise BuildConfigError("profiles_per_chunk", profiles_per_chunk, "must be at least 1")
     chunks = [(source, c) for c in source.chunks(profiles_per_chunk)]
     if not chunks:
         raise EofError(f"{source.description}: no profiles to read")

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import BuildConfigError
 
 __all__ = ["SMOOTHERS", "smooth_shape", "window_levels"]
 
@@ -22,14 +22,14 @@ SMOOTHERS = ("none", "sgolay", "loess")
 
 def window_levels(factor: float, num_levels: int) -> int:
     if not 0.0 <= factor < 1.0:
-        raise ConfigError("smoothing_factor", factor, "must be in [0, 1): the fraction of levels in a window")
+        raise BuildConfigError("smoothing_factor", factor, "must be in [0, 1): the fraction of levels in a window")
     return int(round(factor * num_levels))
 
 
 def smooth_shape(values: np.ndarray, depth_m: np.ndarray, method: str, factor: float) -> np.ndarray:
     """The smoothed copy of one shape sampled at `depth_m`; unchanged when the window is under 3 levels."""
     if method not in SMOOTHERS:
-        raise ConfigError("smoothing", method, f"choose one of {SMOOTHERS}")
+        raise BuildConfigError("smoothing", method, f"choose one of {SMOOTHERS}")
     values = np.asarray(values, dtype=np.float64)
     window = window_levels(factor, values.size)
     if method == "none" or window < 3:

@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .build import BuildConfig, anomalies, apply_plan, decompose_svd, finish_shapes, grid_chunk, make_plan, pass_level_stats, Gridded
-from .errors import ConfigError, TrainingSetError
+from .errors import BuildConfigError, TrainingSetError
 from .profiles import Profiles
 
 __all__ = ["split_labels", "SplitTable", "evaluate_split", "SPLIT_FRACTIONS"]
@@ -28,7 +28,7 @@ NAMES = ("training", "test", "validation")
 def split_labels(profile_id: np.ndarray, seed: int = 0, fractions=SPLIT_FRACTIONS) -> np.ndarray:
     """0 (training), 1 (test) or 2 (validation) per profile, from a seeded BLAKE2 hash of the id."""
     if len(fractions) != 3 or abs(sum(fractions) - 1.0) > 1e-9 or min(fractions) <= 0:
-        raise ConfigError("split fractions", fractions, "need three positive fractions that add up to 1")
+        raise BuildConfigError("split fractions", fractions, "need three positive fractions that add up to 1")
     key = str(seed).encode()
     u = np.array([int.from_bytes(hashlib.blake2b(str(pid).encode(), digest_size=8, key=key).digest(), "big")
                   for pid in profile_id], dtype=np.float64) / 2.0**64

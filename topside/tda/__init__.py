@@ -47,7 +47,7 @@ from .ingest import (
 )
 from .inspection import (
     SHOW_PAGES,
-    RangingError,
+    RangingErrorRow,
     WeightPercentile,
     nominal_ranging_error,
     show_text,
@@ -115,7 +115,7 @@ __all__ = [
     "choose_set_text",
     "GOOD_FIT_MPS",
     "WeightPercentile",
-    "RangingError",
+    "RangingErrorRow",
     "weight_percentiles",
     "nominal_ranging_error",
     "sketch_profile",

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from ..errors import TopsideError
 
-class TdaError(Exception):
+
+class TdaError(TopsideError):
     """Root of every error the TDA raises."""
 
 

@@ -21,7 +21,7 @@ from .ingest import GriddedCast
 
 __all__ = [
     "WeightPercentile",
-    "RangingError",
+    "RangingErrorRow",
     "weight_percentiles",
     "sketch_profile",
     "nominal_ranging_error",
@@ -36,6 +36,9 @@ TAIL_PERCENT = 2.5
 
 @dataclass(frozen=True)
 class WeightPercentile:
+    """One EOF weight of a ranked subset, with where it falls in the training set's KDE (a warning when it is in
+    a tail)."""
+
     eof: int  # 1-based
     weight: float  # m/s
     used: bool  # False: the subset leaves this EOF out (weight 0)
@@ -72,7 +75,9 @@ def weight_percentiles(eof_set, weights, eofs=None, tail_percent: float = TAIL_P
 
 
 @dataclass(frozen=True)
-class RangingError:
+class RangingErrorRow:
+    """One timefront of `nominal_ranging_error`: the ranked subset's ray-shift spread read as a ranging error."""
+
     time_s: float
     nominal_range_m: float  # c(source depth) x travel time
     spread_m: float  # std of the ray shift over the fan at this travel time
@@ -84,14 +89,14 @@ class RangingError:
                 f"({self.percent:4.2f} %)   range part +/- {self.range_spread_m:5.2f} m")
 
 
-def nominal_ranging_error(ranking, rank: int) -> list[RangingError]:
+def nominal_ranging_error(ranking, rank: int) -> list[RangingErrorRow]:
     """The ray-shift spread of a ranked subset at each timefront, read as a nominal ranging error."""
     row = ranking.row(rank)
     c_source = float(np.interp(ranking.config.source_depth_m, ranking.grid_depth_m, ranking.reference_c_mps))
     out = []
     for tf in row.per_timefront:
         nominal = c_source * tf.time_s
-        out.append(RangingError(tf.time_s, nominal, tf.spread_m, tf.range_spread_m, 100.0 * tf.spread_m / nominal))
+        out.append(RangingErrorRow(tf.time_s, nominal, tf.spread_m, tf.range_spread_m, 100.0 * tf.spread_m / nominal))
     return out
 
 

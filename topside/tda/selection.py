@@ -23,6 +23,9 @@ GOOD_FIT_MPS = 0.5
 
 @dataclass(frozen=True)
 class SetChoice:
+    """One EOF set's standing for a cast: how many weight subsets it has and covers, and how many (and what share)
+    fit the cast within the threshold."""
+
     name: str
     set_id: int
     num_eofs: int

@@ -1,4 +1,4 @@
-"""The shared authentication key file, read the same way by the vehicle daemon and the topside console.
+"""The shared authentication key file (of `auth.py`), read the same way by the vehicle daemon and the topside console.
 
 The file holds the raw key bytes, or the key as hex text (what `secrets.token_hex(32)` writes); surrounding
 whitespace is ignored. A key shorter than 16 bytes is refused: a truncated HMAC is only as strong as its key. So is
@@ -13,12 +13,14 @@ import secrets
 import stat
 from pathlib import Path
 
+from ..errors import WireError
+
 __all__ = ["KeyFileError", "read_key", "write_key", "MIN_KEY_BYTES"]
 
 MIN_KEY_BYTES = 16
 
 
-class KeyFileError(Exception):
+class KeyFileError(WireError):
     """The key file is missing, unreadable or too short; names the file."""
 
     def __init__(self, path, problem: str):
@@ -27,6 +29,8 @@ class KeyFileError(Exception):
 
 
 def read_key(path: str | Path) -> bytes:
+    """The key in the file at `path` (raw bytes, or hex text): `KeyFileError` naming the file if it cannot be
+    read, is readable or writable by group or others, or is shorter than `MIN_KEY_BYTES`."""
     try:
         with open(path, "rb") as handle:
             mode = os.fstat(handle.fileno()).st_mode

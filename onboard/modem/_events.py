@@ -30,6 +30,8 @@ class Connected(Event):
 
 @dataclass(frozen=True)
 class Disconnected(Event):
+    """The port closed or was lost (`reason`); the link reopens it and the handshake runs again."""
+
     reason: str
 
 

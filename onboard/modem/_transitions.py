@@ -18,6 +18,8 @@ from .errors import LocalProtocolError
 
 
 class Link(enum.Enum):
+    """The link machine's states (LINK_TRANSITIONS)."""
+
     DISCONNECTED = "disconnected"  # no port
     HANDSHAKE = "handshake"  # running HANDSHAKE_STEPS; data requests wait in the queue
     READY = "ready"  # data cycles and keep-alives run
@@ -65,6 +67,8 @@ HANDSHAKE_STEPS: tuple[tuple[str, str, str], ...] = (
 
 
 class Tx(enum.Enum):
+    """The transmit machine's states (TX_TRANSITIONS): one data cycle at a time."""
+
     IDLE = "idle"
     CYCLE_SENT = "$CCCYC written, waiting for its $CACYC echo"
     SERVING_DATA = "answering $CADRQ with $CCTXD"
@@ -128,6 +132,8 @@ TX_TRANSITIONS: dict[tuple[Tx, TxInput], Tx] = {
 
 
 class Rx(enum.Enum):
+    """The receive machine's states (RX_TRANSITIONS)."""
+
     IDLE = "idle"
     PACKET = "a packet is being reported"
 

@@ -55,6 +55,10 @@ class ClockFit:
 
 
 class ModemClock:
+    """The modem's UTC as a function of the session's clock, fitted to TOA anchors (see the module docstring):
+    `anchor` a TOA, then ask `utc`, `session_time`, `uncertainty_s`, and `hold_reason` (why a transmit window
+    must not trust it yet)."""
+
     def __init__(self, max_anchors: int = 32, span_s: float = 60.0, min_span_s: float = 0.05,
                  late_tolerance_s: float = 0.02, min_trusted: int = 3, max_age_s: float = 120.0,
                  max_uncertainty_s: float = 0.4, jitter_floor_s: float = 0.002, sigmas: float = 4.0):

@@ -66,9 +66,10 @@ class TxWindow:
 @dataclass(frozen=True)
 class SessionConfig:
     """What the session needs to know. `nvram` is written in order during the handshake ($CCCFG,name,value);
-    SRC is checked against `modem_id`, and written only if `nvram` names it."""
+    SRC is checked against `modem_id`, and written only if `nvram` names it. `modem_id = None`: the handshake's SRC
+    step learns the id from the modem (a console's modem, whatever it is set to); it cannot be rebooted first."""
 
-    modem_id: int
+    modem_id: int | None
     nvram: tuple[tuple[str, str], ...] = (("RXP", "1"), ("REV", "1"))
     clock_mode_encoding: str = "bitfield"  # $CACST/$CAXST clock mode: "bitfield" (MM2 >= 2.0.26038) or "enum" (0-3)
     command_timeout_s: float = 2.0
@@ -86,8 +87,11 @@ class SessionConfig:
     tx_window: TxWindow | None = None  # None: a data cycle starts as soon as the modem is free
 
     def __post_init__(self):
-        if not isinstance(self.modem_id, int) or not 1 <= self.modem_id <= 127:
+        if self.modem_id is not None and (isinstance(self.modem_id, bool) or not isinstance(self.modem_id, int)
+                                          or not 1 <= self.modem_id <= 127):
             raise SessionConfigError("modem_id", f"must be an integer 1..127 (0 is broadcast), got {self.modem_id!r}")
+        if self.modem_id is None and self.reboot_on_start:
+            raise SessionConfigError("reboot_on_start", "needs modem_id: $CCMSC names the modem it reboots")
         if self.clock_mode_encoding not in ("bitfield", "enum"):
             raise SessionConfigError("clock_mode_encoding", f"must be 'bitfield' or 'enum', got {self.clock_mode_encoding!r}")
         for name, value in self.nvram:

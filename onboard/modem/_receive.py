@@ -1,4 +1,4 @@
-"""Received packets: the receive machine of `transitions.py`, turning the lines of one packet into one `Reception`.
+"""Received packets: the receive machine of `_transitions.py`, turning the lines of one packet into one `Reception`.
 
 A packet is reported by $CARXP (if RXP=1), then $CACYC, $CARXD per good frame or $CAMSG,BAD_CRC, $CAACK, $CAMPA...,
 and closed by its $CACST (UG p.17, p.60). A packet whose $CACST never comes is reported incomplete when the next one
@@ -18,8 +18,8 @@ from codec.bits import Codec, Decoded
 from codec.errors import CodecError, FieldError
 from codec.nmea import ClockStatus, decode_clock_mode
 
-from .events import Event, Reception, RxFrame, UndecodableFrame
-from .transitions import RX_TRANSITIONS, Rx, RxInput, step
+from ._events import Event, Reception, RxFrame, UndecodableFrame
+from ._transitions import RX_TRANSITIONS, Rx, RxInput, step
 
 MAX_FRAMES_PER_PACKET = 16  # more than any rate carries; bounds a packet under a garbage storm
 

@@ -24,17 +24,21 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable
+from pathlib import Path
 
 import serial
 
-from .events import Event
-from .instance import flock_holder
-from .session import ModemSession, Priority
+from ._events import Event
+from ._session import ModemSession, Priority
 
 MAX_PENDING_WRITE_BYTES = 64 * 1024  # what a stalled port may hold back before the oldest bytes are dropped
 
 
 class SerialLink:
+    """The thin serial loop around a `ModemSession`: opens the port (and reopens a lost one every
+    `reopen_interval_s`), feeds what it reads to the session, writes what the session wants written, and calls its
+    `tick` on time. `poll` returns the session's events; `wake` interrupts a poll from another thread."""
+
     def __init__(self, url: str, baudrate: int, session: ModemSession, clock: Callable[[], float] = time.monotonic,
                  reopen_interval_s: float = 0.25, read_size: int = 4096, exclusive: bool = True):
         self.url, self.baudrate, self.session, self.clock = url, baudrate, session, clock
@@ -205,4 +209,21 @@ def _fileno(port) -> int | None:
         return None
 
 
-__all__ = ["SerialLink", "MAX_PENDING_WRITE_BYTES"]
+__all__ = ["SerialLink", "MAX_PENDING_WRITE_BYTES", "flock_holder"]
+
+
+def flock_holder(path: str | Path, locks_file: str = "/proc/locks") -> int | None:
+    """The PID holding an flock on `path` (a device), from the kernel's lock table; None if unknown."""
+    try:
+        st = os.stat(path)
+        table = Path(locks_file).read_text()
+    except OSError:
+        return None
+    wanted = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+    for line in table.splitlines():
+        fields = line.split()
+        # "1: FLOCK  ADVISORY  WRITE 12345 00:05:123 0 EOF" (a blocked waiter has "->" after the number)
+        fields = [f for f in fields if f != "->"]
+        if len(fields) >= 6 and fields[1] == "FLOCK" and fields[5] == wanted and fields[4].isdigit():
+            return int(fields[4])
+    return None
