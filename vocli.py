@@ -811,8 +811,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the daemons' profile: the field weights or the EOF set's mean")
     p.add_argument("--fixes", default="none", choices=("gps", "none"),
                    help="gps: the buoy's GPS position as a fix line on its navigation socket at every event")
-    p.add_argument("--velocity", default="none", choices=("none", "zero"),
-                   help="zero: a zero velocity once a simulated second (moored buoys, drifting with the ice)")
+    p.add_argument("--velocity", default="zero", choices=("none", "zero"),
+                   help="zero (default): a zero velocity once a simulated second, what a buoy frozen into the ice"
+                        " knows of its motion without outside help; none: no velocity at all")
     p.add_argument("--speed", type=_POSITIVE, default=200.0, help="simulated seconds per wall second (default 200)")
     p.add_argument("--events", type=_number(int, lambda v: v > 0, "a positive integer"),
                    help="only the first N receptions of the record (a short test)")

@@ -10,8 +10,8 @@ port, so none misses an event.
 
 While the record plays, this program feeds each daemon's navigation socket as the buoy's own sensors would: the
 recorded receive depth (`{"depth_m": ...}` before each reception: it changed between experiments), with
-`--velocity zero` a zero velocity once a simulated second (`sigma_mps` 0.01: the buoys are frozen into the ice and
-drift with it at a few cm/s, which the filter's process noise absorbs), and with `--fixes gps` the buoy's GPS position
+`--velocity zero` (the default) a zero velocity once a simulated second (`sigma_mps` 0.01: the buoys are frozen into
+the ice and drift with it at 0-6 mm/s in the record), and with `--fixes gps` the buoy's GPS position
 as a fix line `{"t_s", "x_m", "y_m", "sigma_m": 1.0}` at the transmit instant of every recorded event the buoy took
 part in (its position recorded at that event: the ice moves it by less than a centimetre in the seconds between).
 Either way each daemon starts from the buoy's first GPS position (`[navigation] initial_position`, 1 m), as a
@@ -71,7 +71,7 @@ class Plan:
     nodes: tuple = BUOYS
     profile: str = "weighted"
     fixes: str = "none"  # "gps" or "none"
-    velocity: str = "none"  # "zero" or "none"
+    velocity: str = "zero"  # "zero" or "none"
     speed: float = 200.0
     events: int | None = None  # only the first N receptions of the record (time order)
     until_utc: str | None = None  # only receptions up to this UTC time
