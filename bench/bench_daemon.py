@@ -42,9 +42,9 @@ import vodemo  # noqa: E402  (the demo's helpers: the vehicle file for a run, th
 
 # The daemon must reach modem Ready within this (wall clock); otherwise the run is void, not a hang.
 READY_TIMEOUT_S = 120.0
-# What `vo onboard` imports before it starts the daemon (vocli._cmd_onboard), measured in a process of its own.
+# What `vo onboard` imports before it starts the daemon (onboard/daemon/cli.py: _cmd_onboard), measured in a process of its own.
 _IMPORTS_ONLY = """
-import sys, vocli
+import sys, vocli, onboard.daemon.cli
 import onboard.daemon.app, onboard.daemon.config, onboard.daemon.jsonlog
 status = dict(line.split(":", 1) for line in open("/proc/self/status"))
 # numba imports the scipy package itself to check its version (scipy.version, private modules): not counted.

@@ -5,7 +5,7 @@ that fails as a real one does, with a ground-truth file to score against.
     sim = Simulator(load_scenario("firmware_configs/scenarios/icex20.toml"), speed=10.0, truth_path="truth.jsonl")
     sim.start(); ...; sim.stop(); sim.close()
 
-`vo hwsim` is the command line (vocli.py); the truth format is documented in truth.py, the emulated firmware in
+`vo hwsim` is the command line (cli.py, in vocli.py's table); the truth format is documented in truth.py, the emulated firmware in
 modem.py, the channel in channel.py, fading.py and receiver.py, the calibration in calibrate.py.
 """
 

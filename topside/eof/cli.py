@@ -1,7 +1,9 @@
-"""The `vo eof ...` and `vo duct` commands: argument objects in, files, text or JSON out (vocli.py parses)."""
+"""The `vo eof ...` and `vo duct` commands: their parsers (registered in vocli.py's table) and their handlers,
+argument objects in, files, text or JSON out."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 import time
@@ -11,7 +13,7 @@ import numpy as np
 
 from .errors import EofError
 
-__all__ = ["run_eof", "run_duct", "parse_levels"]
+__all__ = ["run_eof", "run_duct", "parse_levels", "COMMANDS"]
 
 
 def parse_levels(text: str):
@@ -325,3 +327,76 @@ def run_duct(args) -> int:
     except EofError as exc:
         print(f"vo duct: error: {exc}", file=sys.stderr)
         return 2
+
+
+# -- the parsers (vocli.py's table names each command with its help line) ----------------------------------------
+
+
+def _inputs() -> argparse.ArgumentParser:
+    """The options every `vo eof` action and `vo duct` share: the training profiles and how to read them."""
+    inputs = argparse.ArgumentParser(add_help=False)
+    inputs.add_argument("inputs", nargs="+", help="profile files or folders: CSV (long format), NetCDF (CF profiles), ITP grd")
+    inputs.add_argument("--format", default="auto", choices=("auto", "csv", "netcdf", "itp"))
+    inputs.add_argument("--id-column", help="CSV column that names the profile (default: profile_id, cast, source...)")
+    inputs.add_argument("--equation", default="unesco", choices=("unesco", "mackenzie", "del_grosso"),
+                        help="sound speed where the input has only T and S")
+    inputs.add_argument("--nonmonotonic", default="sort", choices=("sort", "reject"), help="profiles whose depth goes back up")
+    inputs.add_argument("--json", action="store_true", help="print a JSON summary")
+    inputs.add_argument("--figures", metavar="DIR", help="write PNG figures into DIR (needs matplotlib)")
+    inputs.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+
+    return inputs
+
+
+def _add_eof(sub, help_text: str) -> None:
+    inputs = _inputs()
+    p = sub.add_parser("eof", help=help_text)
+    eof = p.add_subparsers(dest="action", required=True)
+    b = eof.add_parser("build", parents=[inputs], help="training profiles in, a VO file out")
+    b.add_argument("-o", "--out", required=True, help="VO NetCDF file to write")
+    b.add_argument("--levels", default="icex20", help="'icex20' (39 levels, 0-4000 m) or comma-separated depths (m)")
+    b.add_argument("--min-coverage", type=float, default=0.5, help="fraction of profiles a level needs to be covered")
+    b.add_argument("--min-profile-coverage", type=float, default=0.5, help="fraction of covered levels a profile needs")
+    b.add_argument("--outlier-sigma", type=float, default=5.0, help="reject profiles beyond N std at a level (0: off)")
+    b.add_argument("-k", "--k", type=int, help="number of EOFs (default: the K rule)")
+    b.add_argument("--variance", type=float, default=0.95, help="cumulative variance target of the K rule")
+    b.add_argument("--max-k", type=int, default=12)
+    b.add_argument("--smooth", default="none", choices=("none", "sgolay", "loess"))
+    b.add_argument("--smooth-factor", type=float, default=0.2, help="fraction of the levels in a smoothing window")
+    b.add_argument("--split", action="store_true", help="70/15/15 split: test-set MAE against K and smoothing factor")
+    b.add_argument("--split-factors", default="0,0.1,0.2,0.3,0.4,0.6", help="smoothing factors of the split table")
+    b.add_argument("--seed", type=int, default=0, help="seed of the split")
+    b.add_argument("--dask", nargs="?", const="threads", metavar="SCHEDULER",
+                   help="run on Dask: threads (default), processes, sync, local (a LocalCluster) or tcp://HOST:PORT")
+    b.add_argument("--chunk", type=int, default=50_000, help="profiles per Dask chunk")
+    b.add_argument("--title", default="", help="title attribute of the VO file")
+    b.set_defaults(func=run_eof)
+
+    m = eof.add_parser("benchmarks", parents=[inputs], help="k-means canonical profiles, bootstrapped profiles, ray cloud")
+    m.add_argument("--vo", required=True, help="the VO file whose EOFs give the weights")
+    m.add_argument("--clusters", type=int, default=2, help="k of k-means")
+    m.add_argument("--cutoff", type=float, default=750.0, help="k-means uses the profile above this depth (m)")
+    m.add_argument("--bootstrap", type=int, default=1000, help="N synthetic profiles drawn through the inverse KDE CDFs")
+    m.add_argument("--cloud", type=int, default=100, help="ensemble members traced for the ray cloud (0: none)")
+    m.add_argument("--source-depth", type=float, default=50.0, help="m")
+    m.add_argument("--angles", default="-60:5:60", help="launch angles START:STEP:STOP (deg, positive down)")
+    m.add_argument("--times", default="1,2,3,4,5", help="timefront travel times (s)")
+    m.add_argument("--bottom", type=float, default=4000.0, help="flat bottom (m)")
+    m.add_argument("--seed", type=int, default=0)
+    m.add_argument("--out", help="write the bootstrapped profiles to this CSV (long format)")
+    m.set_defaults(func=run_eof)
+
+
+def _add_duct(sub, help_text: str) -> None:
+    inputs = _inputs()
+    d = sub.add_parser("duct", parents=[inputs], help=help_text)
+    d.add_argument("--prominence", type=float, default=0.5, help="minimum knee prominence (m/s)")
+    d.add_argument("--spacing", type=float, default=20.0, help="minimum spacing between candidate knees (m)")
+    d.add_argument("--search", default="20,300", help="knee search depths MIN,MAX (m)")
+    d.add_argument("--map-grid", default="1,2", help="map cell size DLAT,DLON (deg)")
+    d.add_argument("--csv", help="write the per-profile results to this CSV")
+    d.set_defaults(func=run_duct)
+
+
+# The subcommands this package adds to `vo`.
+COMMANDS = {"eof": _add_eof, "duct": _add_duct}
