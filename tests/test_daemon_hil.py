@@ -138,7 +138,7 @@ def test_an_update_is_applied_persisted_and_acked_and_every_rejection_says_why(t
             topside.send("EnvironmentSelect", {"eof_set_id": 12345, "sequence": 4, "time": sim.now()})
             assert topside.wait_ack(4)["result"] == "UNKNOWN_SET"
             assert daemon.daemon.keeper.state == state  # nothing rejected changed anything
-            assert daemon.daemon.counters["commands_rejected"] == 4
+            assert daemon.daemon.counters.commands_rejected == 4
         finally:
             topside.close()
             daemon.stop()
@@ -170,11 +170,11 @@ def test_garbage_and_corrupted_frames_leave_the_daemon_alive_and_ranging(tmp_pat
         daemon = DaemonThread(_config(tmp_path, sim.port_map()["vehicle"]["link"], data_dir))
         try:
             end = time.monotonic() + 40.0  # up to 400 simulated s: 20 north pings, some lost to the corruption
-            while time.monotonic() < end and daemon.daemon.counters["ranges_out"] < 3:
+            while time.monotonic() < end and daemon.daemon.counters.ranges_out < 3:
                 time.sleep(0.1)
         finally:
             daemon.stop()
-        session, counters = daemon.daemon.session.counters, daemon.daemon.counters
+        session, counters = daemon.daemon.session.counters, daemon.daemon.counters.as_dict()
         assert session["malformed"] > 0 and session["frames_bad_crc"] + session["frames_undecodable"] > 0  # it was hit
         assert counters["ranges_out"] >= 3  # and ranging went on through it
         # exactly one range per travel time it could time, none lost, and no handler ever failed
@@ -196,11 +196,11 @@ def test_a_pty_closed_and_reopened_is_reconnected_within_two_seconds(tmp_path, d
                 time.sleep(0.02)
             assert daemon.daemon.link.is_open and time.monotonic() - lost_at < 2.0
             state_before = daemon.daemon.keeper.state
-            ranges = daemon.daemon.counters["ranges_out"]
+            ranges = daemon.daemon.counters.ranges_out
             deadline = time.monotonic() + 6.0
-            while time.monotonic() < deadline and daemon.daemon.counters["ranges_out"] == ranges:
+            while time.monotonic() < deadline and daemon.daemon.counters.ranges_out == ranges:
                 time.sleep(0.05)
-            assert daemon.daemon.counters["ranges_out"] > ranges  # ranging resumed after the reconnect
+            assert daemon.daemon.counters.ranges_out > ranges  # ranging resumed after the reconnect
             assert daemon.daemon.keeper.state == state_before
         finally:
             daemon.stop()
@@ -211,11 +211,11 @@ def test_a_one_millisecond_budget_still_answers_every_travel_time_flagged_as_fal
         daemon = DaemonThread(_config(tmp_path, sim.port_map()["vehicle"]["link"], data_dir, budget_s=0.001))
         try:
             end = time.monotonic() + 20.0  # up to 10 pings; 4 are plenty
-            while time.monotonic() < end and daemon.daemon.counters["ranges_out"] < 4:
+            while time.monotonic() < end and daemon.daemon.counters.ranges_out < 4:
                 time.sleep(0.05)
         finally:
             daemon.stop()
-        counters = daemon.daemon.counters
+        counters = daemon.daemon.counters.as_dict()
         pings = counters["beacon_pings"] - counters["owtt_unsynced"] - counters["owtt_refused"]
         assert counters["ranges_out"] >= 4 and counters["ranges_out"] == pings
         assert counters["fallbacks"] >= counters["ranges_out"] - 1  # at most one estimate beat 1 ms

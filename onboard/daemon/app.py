@@ -31,6 +31,7 @@ from ..modem import (Connected, Disconnected, Link, MalformedLine, ModemSession,
                      SendDone, SendFailed, SerialLink, SessionConfig, TxWindow, UndecodableFrame, UnknownSentence)
 from ..ocean import VirtualOcean, ray_tables
 from .config import ConfigError, DaemonConfig
+from .counters import DaemonCounters
 from .instance import InstanceError, StateDirLock
 from .jsonlog import log_event
 from .pipeline import BeaconReception, Refused, SocketLineRefused, VehiclePipeline
@@ -62,11 +63,7 @@ def _configured_key(config: DaemonConfig) -> bytes | None:
 class OnboardDaemon:
     def __init__(self, config: DaemonConfig, clock=time.monotonic):
         self.config, self.clock = config, clock
-        self.counters = {name: 0 for name in (
-            "receptions", "beacon_pings", "owtt_unsynced", "owtt_refused", "ranges_out", "fallbacks", "nav_updates",
-            "nav_gated", "nav_unused", "commands", "commands_accepted", "commands_rejected", "acks_sent", "acks_failed",
-            "status_sent", "status_failed", "handler_errors", "socket_messages", "socket_bad_depths", "record_errors",
-            "velocities_in", "velocities_refused", "fixes_in", "fixes_refused")}
+        self.counters = DaemonCounters()
         self.refusals: dict[str, int] = {}
         self.started_mono = clock()
         # First, before anything is read or written: one daemon per state folder.
@@ -161,12 +158,12 @@ class OnboardDaemon:
     def _record(self, record_kind: str, /, **fields) -> None:
         """Append to the binary log; a full disk is logged and counted, never fatal."""
         if self.recorder is None:
-            self.counters["record_errors"] += 1
+            self.counters.record_errors += 1
             return
         try:
             self.recorder.write(record_kind, fields)
         except RecorderError as exc:
-            self.counters["record_errors"] += 1
+            self.counters.record_errors += 1
             log_event(log, logging.ERROR, "record_error", "cannot record", kind=record_kind, error=str(exc))
 
     # -- environment
@@ -227,7 +224,7 @@ class OnboardDaemon:
         try:
             self._dispatch(event)
         except Exception as exc:  # a bug in one handler must not take the vehicle's navigation down
-            self.counters["handler_errors"] += 1
+            self.counters.handler_errors += 1
             log.exception("handler failed", extra={"event": "handler_error", "kind": type(event).__name__, "error": str(exc)})
 
     def _dispatch(self, event) -> None:
@@ -264,7 +261,7 @@ class OnboardDaemon:
 
 
     def _on_reception(self, rx: Reception) -> None:
-        self.counters["receptions"] += 1
+        self.counters.receptions += 1
         for frame in rx.frames:
             for message in frame.messages:
                 self._record("message_rx", name=message.name, values=message.values, src=rx.src,
@@ -289,7 +286,7 @@ class OnboardDaemon:
     # -- ranging and navigation
 
     def _on_beacon_ping(self, rx: Reception, ping: dict) -> None:
-        self.counters["beacon_pings"] += 1
+        self.counters.beacon_pings += 1
         beacon_id = int(ping.get("beacon_id", rx.src if rx.src is not None else -1))
         # rate 0: the cycle-init packet left on the PPS edge, not the data packet
         reception = BeaconReception(beacon_id, rx.cycle_toa_utc_s, rx.synced, rx.unsynced_reason, ping)
@@ -302,7 +299,7 @@ class OnboardDaemon:
         self._record("owtt", request=request_id, **outcome.inputs, snr_in_db=rx.snr_in_db)
 
     def _refuse(self, refused: Refused, rx: Reception) -> None:
-        self.counters[refused.counter] += 1
+        self.counters.add(refused.counter)
         if refused.counter == "owtt_refused":
             self.refusals[refused.reason] = self.refusals.get(refused.reason, 0) + 1
         self._record("event", what="owtt_refused", beacon=refused.beacon_id, reason=refused.reason,
@@ -317,11 +314,11 @@ class OnboardDaemon:
         inputs = self.pending.pop(record.sequence, None)
         if inputs is None:
             return
-        self.counters["ranges_out"] += 1
+        self.counters.ranges_out += 1
         if record.fallback:
-            self.counters["fallbacks"] += 1
+            self.counters.fallbacks += 1
         step = self.pipeline.navigate(record, inputs)
-        self.counters[step.counter] += 1
+        self.counters.add(step.counter)
         fields = {"request": record.sequence, "beacon": inputs["beacon"], "t_s": inputs["t_s"],
                   "tx_utc_s": inputs["tx_utc_s"], "owtt_s": record.owtt_s, "range_m": record.range_m,
                   "group_velocity_mps": record.group_velocity_mps, "criterion": record.criterion,
@@ -345,13 +342,13 @@ class OnboardDaemon:
     # -- commands and answers
 
     def _on_command(self, rx: Reception, name: str, values: dict, raw_frame: bytes) -> None:
-        self.counters["commands"] += 1
+        self.counters.commands += 1
         decision = self.keeper.handle(name, values, raw_frame, self._command_time())
         self._answer(decision, rx.src)
 
     def _answer(self, decision, dest: int | None) -> None:
         """Switch the ocean if the state changed (it is already on disk), queue the Ack, then log it."""
-        self.counters["commands_accepted" if decision.accepted else "commands_rejected"] += 1
+        self.counters.add("commands_accepted" if decision.accepted else "commands_rejected")
         if decision.changed:
             self.ocean = self._ocean_for(decision.state)
             # The old ocean's tables (one per beacon depth, about 11 MiB each for ICEX20) are of no more use: free them
@@ -375,7 +372,7 @@ class OnboardDaemon:
         ack = self.acks_in_flight.pop(event.request_id, None)
         ok = isinstance(event, SendDone)
         kind = "acks" if ack is not None else "status"
-        self.counters[f"{kind}_{'sent' if ok else 'failed'}"] += 1
+        self.counters.add(f"{kind}_{'sent' if ok else 'failed'}")
         if ack is not None and not ok and not event.transmitted and ack[2] < MAX_ACK_ATTEMPTS:
             # An Ack that never went on the air is owed to the operator: try again in our next slot. One that did go
             # is not repeated (the operator's console resends the command if it was lost, and gets the same answer).
@@ -406,7 +403,7 @@ class OnboardDaemon:
             "last_sequence": state.sequence if state.sequence is not None else 0,
             "modem_ok": True, "navigation_ok": estimate is not None, "environment_loaded": True,
             "clock_synced": bool(self.session.clock and self.session.clock.pps_synced), "low_battery": False, "leak": False,
-            "fault": self.counters["handler_errors"] > 0, "spare": False,
+            "fault": self.counters.handler_errors > 0, "spare": False,
         }
         frame = self.signing_codec.encode("VehicleStatus", values, policy="clamp")
         self.link.send(self.config.modem.topside_id, [frame], rate=self.config.modem.rate, priority=Priority.STATUS)
@@ -417,7 +414,7 @@ class OnboardDaemon:
         return {
             "uptime_s": self.clock() - self.started_mono, "mission_utc_s": self.mission_time(),
             "device": self.config.modem.device, "link": dict(self.link.counters), "session": self.session.health(),
-            "daemon": dict(self.counters), "owtt_refusals": dict(self.refusals), "ranger": dataclasses.asdict(self.ranger.stats),
+            "daemon": self.counters.as_dict(), "owtt_refusals": dict(self.refusals), "ranger": dataclasses.asdict(self.ranger.stats),
             "environment": self.keeper.state.to_json(), "profile_hash": self.ocean.profile_hash,
             "depth_m": self.depth_m, "depth_source": self.config.navigation.depth_source,
             "nav_socket": self.nav_socket.stats() if self.nav_socket else None,
@@ -438,7 +435,7 @@ class OnboardDaemon:
         """One JSON object from a navigation-socket client: a depth, a velocity and/or a position fix. `read_gap_s`
         is how long the loop did not read the socket before this (a starved or stopped daemon): lines queued
         meanwhile are that much older, and are not refused for it."""
-        self.counters["socket_messages"] += 1
+        self.counters.socket_messages += 1
         cfg = self.config.navigation
         if cfg.depth_source == "socket" and "depth_m" in message:
             self._socket_outcome(self.pipeline.depth(message), "socket_bad_depths")
@@ -447,13 +444,13 @@ class OnboardDaemon:
             values = self.pipeline.velocity(message, now, read_gap_s)
             if self._socket_outcome(values, "velocities_refused"):
                 self._record("velocity", **values)
-                self.counters["velocities_in"] += 1
+                self.counters.velocities_in += 1
         if {"x_m", "y_m", "lat", "lon"} & set(message):
             outcome = self.pipeline.fix(message, now, read_gap_s)
             if self._socket_outcome(outcome, "fixes_refused"):
                 values, update = outcome
                 self._record("fix", **values, outcome=update.outcome, nis=update.nis)
-                self.counters["fixes_in"] += 1
+                self.counters.fixes_in += 1
                 log_event(log, logging.INFO if update.outcome == "fused" else logging.WARNING, "fix",
                           f"position fix {update.outcome}", **values, nis=update.nis)
 
@@ -461,7 +458,7 @@ class OnboardDaemon:
         """True if a socket line was used; a refusal is counted and logged with its reason."""
         if not isinstance(outcome, SocketLineRefused):
             return True
-        self.counters[refused_counter] += 1
+        self.counters.add(refused_counter)
         log_event(log, logging.WARNING, f"bad_{outcome.kind}", f"{outcome.kind} line refused", reason=outcome.problem)
         return False
 
@@ -493,7 +490,7 @@ class OnboardDaemon:
                     for message in self.nav_socket.on_readable(sock):
                         self._on_socket_message(message, read_gap_s)
             except Exception as exc:
-                self.counters["handler_errors"] += 1
+                self.counters.handler_errors += 1
                 log.exception("socket handler failed", extra={"event": "handler_error", "kind": "socket",
                                                               "error": str(exc)})
         for sock in writable:
