@@ -38,3 +38,24 @@ def compiled_kernels():
 
     with contextlib.redirect_stdout(io.StringIO()):
         assert vocli.main(["warmup"]) == 0
+
+
+def pytest_addoption(parser):
+    parser.addoption("--modem-port", metavar="DEVICE",
+                     help="run the modem tests (tests/test_modem_port.py) against the Micro-Modem on DEVICE, e.g."
+                          " /dev/ttyUSB0 at 19200 baud, instead of a pty of hwsim's (it transmits: put its transducer"
+                          " in water, or in a bucket)")
+
+
+@pytest.fixture
+def modem_port(request):
+    """(device, simulator or None): the real Micro-Modem's port given with --modem-port, else hwsim's `alpha` node of
+    tests/scenarios/pair.toml on a pty, so the same tests run in every suite and, where one is attached, on hardware."""
+    device = request.config.getoption("--modem-port")
+    if device:
+        yield device, None
+        return
+    from hil import running
+
+    with running("pair.toml", speed=5.0) as sim:
+        yield sim.port_map()["alpha"]["link"], sim
