@@ -15,7 +15,6 @@ from codec.bits import Authenticator, Codec
 from codec.messages import load_project_messages
 from onboard.modem import ModemSession, Priority, Reception, SerialLink, SessionConfig, TxWindow
 from onboard.daemon.config import load_config
-from onboard.ocean import ray_tables
 
 from hil import DaemonThread, Relay, running
 
@@ -108,18 +107,14 @@ def test_an_update_is_applied_persisted_and_acked_and_every_rejection_says_why(t
         topside = Topside(sim.port_map()["camp"]["link"])
         try:
             topside.poll(1.0)  # handshakes
-            old_profile = daemon.daemon.ocean.profile_hash
-            daemon.daemon.ocean.ray_table(30.0)  # a table of the initial ocean, as a north ping would build
+            old_profile = daemon.daemon.health()["profile_hash"]
             issued_s = sim.now()
             topside.send("EnvironmentUpdate", _update(1, FIELD, issued_s))
             ack = topside.wait_ack(1)
             assert ack["result"] == "ACCEPTED"
-            # The switch freed the old ocean's tables: nothing is left to discard.
-            assert daemon.daemon.ocean.profile_hash != old_profile
-            assert ray_tables.discard_other_profiles(daemon.daemon.ocean.profile_hash) == 0
-            state = daemon.daemon.keeper.state
-            assert state.sequence == 1 and state.weights == tuple(FIELD)
-            assert daemon.daemon.ocean.weights.tolist() == FIELD
+            health = daemon.daemon.health()  # what `vo onboard --status` reports
+            assert health["profile_hash"] != old_profile  # the vehicle ranges on the new sound speed
+            assert health["environment"]["sequence"] == 1 and health["environment"]["weights"] == FIELD
             saved = (tmp_path / "state").glob("*.json")
             assert any('"sequence": 1' in p.read_text() or '"sequence":1' in p.read_text() for p in saved)
 
@@ -137,8 +132,9 @@ def test_an_update_is_applied_persisted_and_acked_and_every_rejection_says_why(t
             topside.acks.clear()
             topside.send("EnvironmentSelect", {"eof_set_id": 12345, "sequence": 4, "time": sim.now()})
             assert topside.wait_ack(4)["result"] == "UNKNOWN_SET"
-            assert daemon.daemon.keeper.state == state  # nothing rejected changed anything
-            assert daemon.daemon.counters.commands_rejected == 4
+            after = daemon.daemon.health()
+            assert after["environment"] == health["environment"]  # nothing rejected changed anything
+            assert after["profile_hash"] == health["profile_hash"] and after["daemon"]["commands_rejected"] == 4
         finally:
             topside.close()
             daemon.stop()

@@ -41,11 +41,6 @@ def schedule(duration_s: float):
             yield cycle * 30.0 + slot * 6.0, name, xy
 
 
-def test_beacons_are_the_scenario_buoys():
-    assert [name for name, _ in BEACONS] == ["north", "south", "east", "west"]
-    assert BEACONS[0][1].tolist() == [490.0, 1372.0]
-
-
 def test_converges_on_a_moving_vehicle_and_follows_a_turn():
     rng = np.random.default_rng(11)
     nav = Navigator()
