@@ -16,6 +16,7 @@ from onboard import icex20
 from .deadreckoning import DeadReckoningSpec
 from .errors import ScenarioError
 from .nvram import load_mm2_names
+from .twinspec import TwinSpec, parse_twin_spec
 
 ROLES = ("beacon", "vehicle", "camp", "listener", "transponder")
 
@@ -175,7 +176,7 @@ class Scenario:
     nodes: tuple
     faults: FaultSpec
     links: tuple = ()  # LinkSpec
-    twin: object = None  # twin.TwinSpec: the truth ocean and the field's errors ([twin]); None: the [ocean] profile, frozen
+    twin: TwinSpec | None = None  # the truth ocean and the field's errors ([twin]); None: the [ocean] profile, frozen
 
     def excess_loss_db(self, tx: str, rx: str) -> float:
         for link in self.links:
@@ -355,7 +356,6 @@ def load_scenario(path: str | Path, faults_override: dict | None = None) -> Scen
     faults = _dataclass_from(FaultSpec, fault_raw, str(path), "faults")
     _check_faults(faults, nodes, str(path))
     links = tuple(_link(entry, i, nodes, str(path)) for i, entry in enumerate(raw.get("link", [])))
-    from .twin import parse_twin_spec  # twin.py needs ChannelSpec from here
 
     twin = parse_twin_spec(raw.get("twin"), str(path))
     return Scenario(str(raw.get("name", path.stem)), str(path), start, modem, ocean, channel, schedule, nodes, faults, links, twin)

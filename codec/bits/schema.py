@@ -17,16 +17,17 @@ import re
 import struct
 import tomllib
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import SchemaError
 from .fields import BoolCodec, EnumCodec, FieldCodec, NumericCodec, StaticCodec, StringCodec, TimeCodec, dccl_quantize
+from .wire import MessageFieldCodec
 
 INTEGER_TYPES = {"int32": (-(2**31), 2**31 - 1), "int64": (-(2**63), 2**63 - 1), "uint32": (0, 2**32 - 1), "uint64": (0, 2**64 - 1)}
 SCALAR_TYPES = set(INTEGER_TYPES) | {"double", "float", "bool", "enum", "string", "bytes"}
 LABELS = ("required", "optional", "repeated")
-CODECS = ("dccl.default2", "dccl.default3", "dccl.default4", "dccl.time", "dccl.static", "dccl.presence")
 MESSAGE_KEYS = {"name", "id", "max_bytes", "codec_version", "codec_group", "omit_id", "sequence_field", "field", "description"}
 FIELD_KEYS = {"name", "type", "label", "min", "max", "precision", "resolution", "max_length", "max_repeat", "min_repeat",
               "in_head", "codec", "static_value", "num_days", "values", "packed_enum", "oneof", "omit", "units", "description"}
@@ -214,8 +215,8 @@ def _build_field(message: str, source: str, raw: dict, version: int, group_prese
     if label not in LABELS:
         raise SchemaError(f"`label` must be one of {LABELS}, got {label!r}", source, f"{where}.label")
     codec_name = raw.get("codec", f"dccl.default{version}")
-    if codec_name not in CODECS:
-        raise SchemaError(f"unknown codec {codec_name!r}; supported: {CODECS}", source, f"{where}.codec")
+    if not any(name == codec_name for name, _ in FIELD_CODECS):
+        raise SchemaError(f"unknown codec {codec_name!r}; supported: {codec_names()}", source, f"{where}.codec")
     if oneof is not None:
         if version < 4:
             raise SchemaError("`oneof` needs codec_version 4", source, f"{where}.oneof")
@@ -229,36 +230,15 @@ def _build_field(message: str, source: str, raw: dict, version: int, group_prese
         min_repeat = raw.get("min_repeat", 0)
         if not isinstance(min_repeat, int) or not 0 <= min_repeat <= max_repeat:
             raise SchemaError(f"`min_repeat` must be in 0..max_repeat, got {min_repeat!r}", source, f"{where}.min_repeat")
-    sub = None
-    if raw.get("omit", False):
-        codec = None
-    elif codec_name == "dccl.static":
-        if "static_value" not in raw:
-            raise SchemaError("dccl.static needs `static_value`", source, f"{where}.static_value")
-        codec = StaticCodec(fname, _static_value(ftype, raw["static_value"], source, where))
-    elif codec_name == "dccl.time":
-        codec = _time(fname, ftype, raw, source, where)
-    elif ftype in INTEGER_TYPES or ftype in ("double", "float"):
-        codec = _numeric(fname, ftype, raw, source, where)
-    elif ftype == "bool":
-        codec = BoolCodec(fname)
-    elif ftype == "enum":
-        codec = _enum(fname, raw, source, where, version)
-    elif ftype in ("string", "bytes"):
-        max_length = raw.get("max_length")
-        if not isinstance(max_length, int) or max_length < 1:
-            raise SchemaError(f"{ftype} fields need `max_length` >= 1, got {max_length!r}", source, f"{where}.max_length")
-        if version == 2 and ftype == "string" and max_length > 255:
-            raise SchemaError("codec_version 2 strings are limited to 255 bytes", source, f"{where}.max_length")
-        codec = StringCodec(fname, max_length, version, ftype == "string")
-    else:
-        sub = build(ftype)
-        from .message import MessageFieldCodec
-
-        codec = MessageFieldCodec(fname, sub, version)
-    presence = label == "optional" and oneof is None and (codec_name == "dccl.presence" or group_presence) and version >= 3
     if codec_name == "dccl.presence" and version < 3:
         raise SchemaError("dccl.presence needs codec_version 3 or 4", source, f"{where}.codec")
+    builder = FIELD_CODECS.get((codec_name, version))
+    if builder is None:
+        served = sorted(v for name, v in FIELD_CODECS if name == codec_name)
+        raise SchemaError(f"codec {codec_name!r} serves codec_version {served}, not {version}", source, f"{where}.codec")
+    codec = None if raw.get("omit", False) else builder(FieldRequest(fname, ftype, raw, source, where, version, build))
+    sub = codec.schema if isinstance(codec, MessageFieldCodec) else None
+    presence = label == "optional" and oneof is None and (codec_name == "dccl.presence" or group_presence) and version >= 3
     return FieldDef(fname, ftype, label, codec, bool(raw.get("in_head", False)), oneof, presence, bool(raw.get("omit", False)),
                     max_repeat, min_repeat, sub, raw.get("units", ""), version, raw)
 
@@ -398,3 +378,68 @@ def _build_message(name: str, source: str, raw: dict, raw_by_name, build) -> Mes
         if target is None or target.label != "required" or not isinstance(target.codec, NumericCodec) or not target.codec.integer:
             raise SchemaError("sequence_field must name a required integer field", source, f"{where}.sequence_field")
     return MessageSchema(name, message_id, max_bytes, version, fields, bool(raw.get("omit_id", False)), sequence_field, source, oneofs)
+
+
+# -- the field-codec registry -------------------------------------------------------------------------------------
+# As DCCL has it: a field's `codec` names a field codec, registered for the codec versions it serves; the builder gets
+# the field (FieldRequest) and returns its FieldCodec. "dccl.defaultN" and "dccl.presence" pick the default codec of
+# the field's type; "dccl.presence" only changes how optional fields are marked (codec_version 3 and 4).
+
+
+@dataclass(frozen=True)
+class FieldRequest:
+    """A field for a builder: its name, type and table, where it is in the schema (for errors), the message's
+    codec_version, and `build(name)`, the schema of an embedded message."""
+
+    name: str
+    ftype: str
+    raw: dict
+    source: str
+    where: str
+    version: int
+    build: Callable[[str], MessageSchema]
+
+
+FIELD_CODECS: dict[tuple[str, int], Callable[[FieldRequest], FieldCodec]] = {}
+
+
+def register_field_codec(name: str, builder: Callable[[FieldRequest], FieldCodec], versions=(2, 3, 4)) -> None:
+    """Make `codec = "<name>"` available to fields of messages with these codec versions."""
+    for version in versions:
+        FIELD_CODECS[(name, version)] = builder
+
+
+def codec_names() -> list[str]:
+    """The registered field codecs' names, in registration order."""
+    return list(dict.fromkeys(name for name, _ in FIELD_CODECS))
+
+
+def _default_codec(f: FieldRequest) -> FieldCodec:
+    """DCCL's default codec of the field's type."""
+    if f.ftype in INTEGER_TYPES or f.ftype in ("double", "float"):
+        return _numeric(f.name, f.ftype, f.raw, f.source, f.where)
+    if f.ftype == "bool":
+        return BoolCodec(f.name)
+    if f.ftype == "enum":
+        return _enum(f.name, f.raw, f.source, f.where, f.version)
+    if f.ftype in ("string", "bytes"):
+        max_length = f.raw.get("max_length")
+        if not isinstance(max_length, int) or max_length < 1:
+            raise SchemaError(f"{f.ftype} fields need `max_length` >= 1, got {max_length!r}", f.source, f"{f.where}.max_length")
+        if f.version == 2 and f.ftype == "string" and max_length > 255:
+            raise SchemaError("codec_version 2 strings are limited to 255 bytes", f.source, f"{f.where}.max_length")
+        return StringCodec(f.name, max_length, f.version, f.ftype == "string")
+    return MessageFieldCodec(f.name, f.build(f.ftype), f.version)  # an embedded message
+
+
+def _static_codec(f: FieldRequest) -> StaticCodec:
+    if "static_value" not in f.raw:
+        raise SchemaError("dccl.static needs `static_value`", f.source, f"{f.where}.static_value")
+    return StaticCodec(f.name, _static_value(f.ftype, f.raw["static_value"], f.source, f.where))
+
+
+for _version in (2, 3, 4):
+    register_field_codec(f"dccl.default{_version}", _default_codec)
+register_field_codec("dccl.time", lambda f: _time(f.name, f.ftype, f.raw, f.source, f.where))
+register_field_codec("dccl.static", _static_codec)
+register_field_codec("dccl.presence", _default_codec, versions=(3, 4))
