@@ -30,7 +30,7 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
-from onboard.fielddata import default_data_dir, read_modem_events
+from onboard import default_data_dir, read_modem_events
 
 CYCLE_S = 30.0
 

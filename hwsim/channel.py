@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from onboard.acoustics.raytrace import Medium, RayTable, TraceConfig, build_ray_table
+from onboard.acoustics import Medium, RayTable, TraceConfig, build_ray_table
 
 from .scenario import ChannelSpec
 

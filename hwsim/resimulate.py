@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from onboard.fielddata import read_modem_events
+from onboard import read_modem_events
 
 from .channel import band_noise_db, timed_arrival
 from .errors import HwsimError

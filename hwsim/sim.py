@@ -42,8 +42,8 @@ import numpy as np
 
 from codec.bits import Codec
 from codec.messages import load_project_messages
-from onboard.acoustics.raytrace import Medium
-from onboard.fielddata import default_data_dir, read_ctd_casts, read_modem_events, read_profile_csv
+from onboard.acoustics import Medium
+from onboard import default_data_dir, read_ctd_casts, read_modem_events, read_profile_csv
 
 from .autopilot import BeaconAutopilot
 from .channel import AcousticChannel, Multipath, band_noise_db
@@ -73,7 +73,7 @@ def truth_medium(scenario: Scenario, data_dir: Path) -> Medium:
         return beside if beside.exists() else data_dir / name
 
     if ocean.vo_file is not None:
-        from onboard.acoustics.vofile import read_vo_file
+        from onboard.acoustics import read_vo_file
 
         profile = read_vo_file(locate(ocean.vo_file)).profile(ocean.weights, "truth")
     elif ocean.profile_csv is not None:
@@ -87,7 +87,7 @@ def _cast_profile(cast):
     """A CTD cast as a profile: 1 m bins of the instrument sound speed, continued by its deepest gradient."""
     import numpy as np
 
-    from onboard.acoustics.profile import SoundSpeedProfile
+    from onboard.acoustics import SoundSpeedProfile
 
     bins = np.round(cast.depth_m).astype(int)
     depths = np.unique(bins)

@@ -54,9 +54,9 @@ from pathlib import Path
 import numpy as np
 
 from onboard import icex20
-from onboard.acoustics.profile import SoundSpeedProfile
-from onboard.acoustics.raytrace import Medium, TraceConfig, trace_arrivals_batch
-from onboard.fielddata import CtdCast, ModemEvent, read_ctd_casts, read_profile_csv
+from onboard.acoustics import SoundSpeedProfile
+from onboard.acoustics import Medium, TraceConfig, trace_arrivals_batch
+from onboard import CtdCast, ModemEvent, read_ctd_casts, read_profile_csv
 
 from .channel import AcousticChannel, Multipath
 from .scenario import ChannelSpec

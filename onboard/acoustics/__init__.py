@@ -10,7 +10,7 @@ import importlib
 
 _MODULES = {
     "soundspeed": ("SoundSpeedRangeWarning", "mackenzie", "unesco", "del_grosso", "depth_to_pressure",
-                   "pressure_to_depth"),
+                   "pressure_to_depth", "EQUATIONS", "outside_validity"),
     "vofile": ("EofSet", "read_vo_file", "write_vo_file", "NonOrthonormalEofWarning"),
     "profile": ("SoundSpeedProfile", "Interpolation", "INTERPOLATIONS", "harmonic_mean_speed"),
     "raytrace": ("TraceConfig", "Medium", "Arrivals", "RayPaths", "RayTable", "trace_arrivals", "build_ray_table",

@@ -67,3 +67,8 @@ from .ranging import FALLBACKS, REASONS, RangeRecord, RangeRequest, RangeRequest
 
 __all__ += ["Ranger", "RangeRequest", "RangeRecord", "RangerStats", "RangingError", "RangeRequestError", "FALLBACKS",
             "REASONS"]
+
+# --- the vehicle file (config.py): every table checked, every bad value a ConfigError naming its key
+from .config import ConfigError, DaemonConfig, EnvironmentConfig, load_config  # noqa: E402
+
+__all__ += ["ConfigError", "DaemonConfig", "EnvironmentConfig", "load_config"]

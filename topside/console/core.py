@@ -29,7 +29,7 @@ def _default_kde_margin() -> float:
     console's idea of what the vehicle accepts cannot drift from the daemon's when nobody says otherwise."""
     import dataclasses
 
-    from onboard.daemon.config import EnvironmentConfig
+    from onboard.daemon import EnvironmentConfig
 
     return next(f.default for f in dataclasses.fields(EnvironmentConfig) if f.name == "kde_margin")
 
@@ -146,7 +146,7 @@ class Console:
 
     def load_eof_sets(self) -> dict:
         if self.eof_sets is None:
-            from onboard.acoustics.vofile import read_vo_file
+            from onboard.acoustics import read_vo_file
 
             files = sorted(Path(self.options.vo_dir).glob("*.nc"))
             sets = {}

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from onboard.acoustics.vofile import EofSet
+from onboard.acoustics import EofSet
 
 from .errors import BuildConfigError, TrainingSetError
 
@@ -145,7 +145,7 @@ class RayCloud:
 def ray_cloud(eof_set: EofSet, weights: np.ndarray, source_depth_m: float = 50.0, angles_deg=np.arange(-60.0, 61.0, 5.0),
               times_s=(1.0, 2.0, 3.0, 4.0, 5.0), bottom_m: float = 4000.0, progress=None) -> RayCloud:
     """Timefronts of each weight vector's profile (linear between the VO levels, as the TDA) with the onboard tracer."""
-    from onboard.acoustics.raytrace import Medium, timefronts
+    from onboard.acoustics import Medium, timefronts
 
     angles = np.asarray(angles_deg, dtype=np.float64)
     times = np.asarray(times_s, dtype=np.float64)

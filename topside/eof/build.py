@@ -47,7 +47,7 @@ from datetime import datetime, timezone
 
 import numpy as np
 
-from onboard.acoustics.vofile import EofSet
+from onboard.acoustics import EofSet
 
 from .errors import BuildConfigError, TooFewProfilesError, TrainingSetError
 from .grid import ICEX20_LEVELS_M, check_levels, grid_sound_speed
@@ -535,7 +535,7 @@ class EofBuild:
     decomposition: Decomposition
 
     def write(self, path) -> "object":
-        from onboard.acoustics.vofile import write_vo_file
+        from onboard.acoustics import write_vo_file
 
         return write_vo_file(self.eof_set, path, provenance=f"vo eof build: {self.report['k_rule']['explanation']}")
 

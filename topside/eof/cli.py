@@ -184,7 +184,7 @@ def format_benchmarks(report: dict) -> str:
 
 
 def _cmd_benchmarks(args) -> int:
-    from onboard.acoustics.vofile import read_vo_file
+    from onboard.acoustics import read_vo_file
 
     from .benchmarks import bootstrap_weights, kmeans_profiles, parse_range, ray_cloud
     from .build import BuildConfig, grid_chunk

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from onboard.acoustics.soundspeed import EQUATIONS, SoundSpeedRangeWarning
+from onboard.acoustics import EQUATIONS, SoundSpeedRangeWarning
 
 from .errors import BuildConfigError
 from .profiles import Profiles, merge_counts

@@ -46,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from onboard.acoustics.soundspeed import pressure_to_depth
+from onboard.acoustics import pressure_to_depth
 
 from .errors import InputFormatError
 from .profiles import Profiles

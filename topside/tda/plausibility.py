@@ -105,7 +105,7 @@ class WeightBounds:
 
     @classmethod
     def for_set(cls, eof_set, kde_margin: float, wire: tuple[float, float], set_name: str | None = None) -> "WeightBounds":
-        from onboard.daemon.state import weight_bounds
+        from onboard.daemon import weight_bounds
 
         kde = tuple((float(x[0]), float(x[-1])) for x in eof_set.kde_weight_mps)
         vehicle = tuple((float(lo), float(hi)) for lo, hi in weight_bounds(eof_set, kde_margin))

@@ -85,8 +85,8 @@ def euler_paths(tables: SplineTables, index: int, source_depth_m: float, angles_
 
 
 def _medium(c_mps: np.ndarray, dz_m: float, bottom_depth_m: float):
-    from onboard.acoustics.profile import SoundSpeedProfile
-    from onboard.acoustics.raytrace import Medium
+    from onboard.acoustics import SoundSpeedProfile
+    from onboard.acoustics import Medium
 
     z = np.arange(c_mps.size) * float(dz_m)
     return Medium.from_profile(SoundSpeedProfile(z, c_mps, "tda"), bottom_depth_m, method="linear", grid_step_m=dz_m)
@@ -101,8 +101,8 @@ def exact_timefronts(c_mps: np.ndarray, dz_m: float, source_depth_m: float, angl
     refuses (a non-finite or non-positive sound speed: its `AcousticsError` names the depth) is not ok, its rays
     NaN, and the error's message goes into `problems` (profile index -> message) when one is given, so that the
     ranking can drop that subset, or say why the cast itself cannot be ranked."""
-    from onboard.acoustics.errors import AcousticsError
-    from onboard.acoustics.raytrace import timefronts
+    from onboard.acoustics import AcousticsError
+    from onboard.acoustics import timefronts
 
     c = np.atleast_2d(np.asarray(c_mps, dtype=np.float64))
     angles = np.asarray(angles_deg, dtype=np.float64)
@@ -124,7 +124,7 @@ def exact_timefronts(c_mps: np.ndarray, dz_m: float, source_depth_m: float, angl
 def exact_paths(c_mps: np.ndarray, dz_m: float, source_depth_m: float, angles_deg, max_time_s: float,
                 bottom_depth_m: float, step_m: float = 10.0) -> np.ndarray:
     """Ray paths of one profile up to `max_time_s`: (num_angles, num_points, 3) range, depth, time (NaN after)."""
-    from onboard.acoustics.raytrace import timefronts, trace_paths
+    from onboard.acoustics import timefronts, trace_paths
 
     medium = _medium(np.asarray(c_mps, dtype=np.float64), dz_m, bottom_depth_m)
     angles = np.asarray(angles_deg, dtype=np.float64)

@@ -14,7 +14,7 @@ from datetime import datetime
 
 import numpy as np
 
-from onboard.acoustics import soundspeed
+from onboard.acoustics import del_grosso, depth_to_pressure, mackenzie, pressure_to_depth, unesco
 
 __all__ = ["Cast", "SOUND_SPEED_EQUATIONS", "DEFAULT_LATITUDE_DEG", "sound_speed_from_tsp"]
 
@@ -100,8 +100,8 @@ def sound_speed_from_tsp(temperature_c, salinity_psu, depth_m=None, pressure_dba
     if depth_m is None and pressure_dbar is None:
         raise ValueError("sound speed needs depth or pressure")
     if equation == "mackenzie":  # takes depth; prefer the file's own depth over a converted one
-        z = depth_m if depth_m is not None else soundspeed.pressure_to_depth(pressure_dbar, lat)
-        return np.asarray(soundspeed.mackenzie(temperature_c, salinity_psu, z), dtype=np.float64)
-    p = pressure_dbar if pressure_dbar is not None else soundspeed.depth_to_pressure(depth_m, lat)
-    function = soundspeed.unesco if equation == "unesco" else soundspeed.del_grosso
+        z = depth_m if depth_m is not None else pressure_to_depth(pressure_dbar, lat)
+        return np.asarray(mackenzie(temperature_c, salinity_psu, z), dtype=np.float64)
+    p = pressure_dbar if pressure_dbar is not None else depth_to_pressure(depth_m, lat)
+    function = unesco if equation == "unesco" else del_grosso
     return np.asarray(function(temperature_c, salinity_psu, p), dtype=np.float64)

@@ -25,7 +25,7 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from onboard.acoustics import soundspeed
+from onboard.acoustics import SoundSpeedRangeWarning, depth_to_pressure, outside_validity, pressure_to_depth
 
 from ..errors import CastFileError
 from .cast import DEFAULT_LATITUDE_DEG, sound_speed_from_tsp
@@ -130,7 +130,7 @@ def _derive_salinity(record: Record, latitude: float | None, notes: list[str]) -
         return record
     p = record.pressure_dbar
     if p is None:
-        p = soundspeed.depth_to_pressure(record.depth_m, DEFAULT_LATITUDE_DEG if latitude is None else latitude)
+        p = depth_to_pressure(record.depth_m, DEFAULT_LATITUDE_DEG if latitude is None else latitude)
     with np.errstate(invalid="ignore"):
         salinity = salinity_from_conductivity(record.conductivity_mscm, record.temperature_c, p)
     notes.append("salinity from conductivity (TEOS-10, gsw.SP_from_C)")
@@ -199,10 +199,10 @@ def _sound_speed(record: Record, depth: np.ndarray, latitude, equation: str, wha
     if equation == "mackenzie":
         z_or_p = depth
     else:
-        z_or_p = record.pressure_dbar if record.pressure_dbar is not None else soundspeed.depth_to_pressure(depth, lat)
-    problems.extend(soundspeed.outside_validity(equation, record.temperature_c, record.salinity_psu, z_or_p))
+        z_or_p = record.pressure_dbar if record.pressure_dbar is not None else depth_to_pressure(depth, lat)
+    problems.extend(outside_validity(equation, record.temperature_c, record.salinity_psu, z_or_p))
     with warnings.catch_warnings():  # reported per cast just above, not once per session
-        warnings.simplefilter("ignore", soundspeed.SoundSpeedRangeWarning)
+        warnings.simplefilter("ignore", SoundSpeedRangeWarning)
         return sound_speed_from_tsp(record.temperature_c, record.salinity_psu, depth_m=depth,
                                     pressure_dbar=record.pressure_dbar, latitude_deg=latitude, equation=equation)
 
@@ -231,7 +231,7 @@ def build_cast_arrays(record: Record, *, what: str, latitude: float | None, equa
     assumed = "" if latitude is not None else f" at an assumed {DEFAULT_LATITUDE_DEG:g} deg latitude"
     depth = record.depth_m
     if depth is None:
-        depth = np.asarray(soundspeed.pressure_to_depth(record.pressure_dbar,
+        depth = np.asarray(pressure_to_depth(record.pressure_dbar,
                                                         DEFAULT_LATITUDE_DEG if latitude is None else latitude))
         notes.append(f"depth from pressure (Saunders 1981{assumed})")
     if record.c_mps is not None:
