@@ -16,7 +16,7 @@ from topside.errors import TopsideError
 ROOTS = {"codec": WireError, "onboard": OnboardError, "topside": TopsideError, "hwsim": HwsimError}
 # Defined as exceptions on purpose outside the roots: a state machine used wrongly is our bug (traceback), and two
 # classes are control flow inside one module, never raised out of it.
-OUTSIDE = {"onboard.modem.errors.LocalProtocolError", "onboard.daemon.state._Reject", "topside.console.errors.Quit"}
+OUTSIDE = {"onboard.modem.errors.LocalProtocolError", "onboard.daemon.keeper._Reject", "topside.console.errors.Quit"}
 
 
 def _exception_classes(package: str):

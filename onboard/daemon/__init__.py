@@ -20,8 +20,8 @@ from .recorder import RecordKind
 from .recorder import Recorder
 from .recorder import RecorderError
 from .recorder import TailStatus
-from .state import Decision
-from .state import EnvironmentKeeper
+from .keeper import Decision
+from .keeper import EnvironmentKeeper
 from .state import EnvironmentState
 from .state import EofSetDirectoryError
 from .state import StateError

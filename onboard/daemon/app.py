@@ -38,7 +38,8 @@ from .pipeline import BeaconReception, Refused, SocketLineRefused, VehiclePipeli
 from .ranging import Ranger
 from .recorder import Recorder, RecorderError
 from .sockets import JsonLineServer, StatusServer
-from .state import EnvironmentKeeper, EnvironmentState, StateStore, load_eof_sets, ocean_of, weight_bounds
+from .keeper import EnvironmentKeeper
+from .state import EnvironmentState, StateStore, load_eof_sets, ocean_of, weight_bounds
 
 __all__ = ["OnboardDaemon", "run_daemon"]
 
