@@ -15,7 +15,8 @@ import pytest
 
 from onboard.acoustics.soundspeed import pressure_to_depth
 from topside.eof import BuildConfig, TooFewProfilesError, build_in_memory, clean_profiles, open_source
-from topside.eof.readers import ArgoSource, read_itp_file
+from topside.eof.argo import ArgoSource
+from topside.eof.readers import read_itp_file
 from vocli import main
 
 DATA = Path(__file__).parent / "data" / "eof"

@@ -101,7 +101,7 @@ def format_build(report: dict, out: Path) -> str:
 
 def _cmd_build(args) -> int:
     from .build import build_in_memory
-    from .readers import open_source
+    from .sources import open_source
 
     config = _build_config(args)
     source = open_source(args.inputs, args.format, args.id_column)
@@ -189,7 +189,7 @@ def _cmd_benchmarks(args) -> int:
     from .benchmarks import bootstrap_weights, kmeans_profiles, parse_range, ray_cloud
     from .build import BuildConfig, grid_chunk
     from .qc import QcConfig
-    from .readers import open_source
+    from .sources import open_source
 
     progress = _progress(args)
     eof_set = read_vo_file(args.vo)
@@ -283,7 +283,7 @@ def _cmd_duct(args) -> int:
 
     from .duct import DuctConfig, analyse_profiles, summarise
     from .qc import QcConfig
-    from .readers import open_source
+    from .sources import open_source
 
     try:
         search = tuple(float(v) for v in args.search.split(","))
