@@ -637,7 +637,7 @@ def build_from_profiles(profiles: Profiles, config: BuildConfig = BuildConfig(),
 
 
 def build_in_memory(source, config: BuildConfig = BuildConfig(), progress=None) -> EofBuild:
-    """Read every profile of `source` (see readers.py), then `build_from_profiles`."""
+    """Read every profile of `source` (see sources.py), then `build_from_profiles`."""
     _progress(progress, f"reading {source.description}")
     return build_from_profiles(source.read_all(), config, source.description, progress)
 

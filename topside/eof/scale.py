@@ -103,7 +103,7 @@ class _Runner:
 
 def build_on_dask(source, config, scheduler: str = "threads", profiles_per_chunk: int = 50_000, progress=None,
                   client=None) -> EofBuild:
-    """The Dask build of `source` (see readers.py); `client` may be an existing `distributed.Client`."""
+    """The Dask build of `source` (see sources.py); `client` may be an existing `distributed.Client`."""
     try:
         import dask  # noqa: F401 - fail early with the install hint
     except ImportError:
