@@ -20,7 +20,6 @@ gate is closed reaches its modem at the clock's start.
 from __future__ import annotations
 
 import collections
-import dataclasses
 import datetime as dt
 import heapq
 import itertools
@@ -46,16 +45,19 @@ from onboard.acoustics import Medium
 from onboard import default_data_dir, read_ctd_casts, read_modem_events, read_profile_csv
 
 from .autopilot import BeaconAutopilot
-from .channel import AcousticChannel, Multipath, band_noise_db
+from .channel import AcousticChannel, band_noise_db
 from .clock import SimClock
 from .deadreckoning import DeadReckoningSensor, DeadReckoningSpec, SocketLineSender
 from .errors import ScenarioError
 from .fading import LinkFading, Noise, stream
-from .modem import BROADCAST, MicroModem, Packet
+from .modem import MicroModem, Packet
 from .ptys import PtyPort
 from .receiver import Arrival, Outcome, Receiver
 from .scenario import NodeSpec, Scenario, beacon_offsets
-from .truth import FORMAT as TRUTH_FORMAT, VERSION as TRUTH_VERSION, TruthWriter
+from .truth import TruthWriter
+from .faults import FaultInjection
+from .recording import TruthRecording
+from .replay import RecordReplay, _epoch
 
 
 #: How much of a twin run's truth tables are built before its clock starts (s of simulation): an hour's worth is ~40
@@ -85,7 +87,6 @@ def truth_medium(scenario: Scenario, data_dir: Path) -> Medium:
 
 def _cast_profile(cast):
     """A CTD cast as a profile: 1 m bins of the instrument sound speed, continued by its deepest gradient."""
-    import numpy as np
 
     from onboard.acoustics import SoundSpeedProfile
 
@@ -158,7 +159,7 @@ class Stats:
     started_cpu: float = field(default_factory=time.process_time)
 
 
-class Simulator:
+class Simulator(RecordReplay, FaultInjection, TruthRecording):
     """The hardware simulator: one virtual Micro-Modem per scenario node on a pty, joined by the acoustic channel on
     one simulation clock at `speed` simulated seconds per wall second (or replaying `replay_csv`); writes the
     port map and the truth file in `run_dir`."""
@@ -362,67 +363,6 @@ class Simulator:
                      arrival.rx_xy, source, node.spec, multipath=multipath, travel_time_s=float(multipath.delay_s[timed]),
                      toa_error_s=toa_error_s, outcome=outcome, doppler_mps=arrival.doppler_mps)
 
-    def _record(self, tx_id, packet, tx_name, rx_name, fate, reason, tx_xy, rx_xy, source: NodeSpec, rx: NodeSpec, multipath=None,
-                travel_time_s=None, toa_error_s=None, outcome: Outcome | None = None, doppler_mps=None) -> None:
-        self.stats.fates[fate] += 1
-        range_m = math.dist(tx_xy, rx_xy)
-        values = dict(tx_id=tx_id, tx_node=tx_name, rx_node=rx_name, kind=packet.kind, fate=fate, reason=reason, t_s=self.now(),
-                      range_m=round(range_m, 3), slant_range_m=round(math.hypot(range_m, rx.rx_depth_m - source.tx_depth_m), 3),
-                      travel_time_s=travel_time_s, first_arrival_s=multipath.first_delay_s if multipath is not None else None,
-                      toa_error_s=toa_error_s, rx_x_m=round(rx_xy[0], 3), rx_y_m=round(rx_xy[1], 3), rx_depth_m=rx.rx_depth_m,
-                      tx_x_m=round(tx_xy[0], 3), tx_y_m=round(tx_xy[1], 3), tx_depth_m=source.tx_depth_m)
-        if outcome is not None:
-            values |= dict(snr_db=_round(outcome.snr_db), sinr_db=_round(outcome.sinr_db), noise_db=_round(outcome.noise_db),
-                           level_db=_round(outcome.level_db), frames=len(outcome.frames_ok),
-                           bad_frames=sum(not ok for ok in outcome.frames_ok))
-        if doppler_mps is not None:
-            values["doppler_mps"] = round(doppler_mps, 4)
-        self.truth.write("reception", **values)
-
-    def _write_header(self) -> None:
-        nodes = []
-        for node in self.nodes.values():
-            spec = node.spec
-            entry = dict(name=spec.name, modem_id=spec.modem_id, role=spec.role, tx_depth_m=spec.tx_depth_m, rx_depth_m=spec.rx_depth_m,
-                         fixed=not node.moving, slot=spec.slot, transponder_channel=spec.transponder_channel)
-            if not node.moving or spec.role != "vehicle":  # a drifting buoy: where it was at the start
-                entry |= dict(x_m=spec.track_x_m[0], y_m=spec.track_y_m[0])
-            if spec.name in self.dead_reckoning_sockets:
-                entry["dead_reckoning"] = dataclasses.asdict(spec.dead_reckoning or DeadReckoningSpec())
-            nodes.append(entry)
-        start = dt.datetime.fromtimestamp(self.clock.start, dt.timezone.utc)
-        self.truth.write("header", format=TRUTH_FORMAT, version=TRUTH_VERSION, scenario=self.scenario.name,
-                         scenario_path=str(Path(self.scenario.path).resolve()), mode="replay" if self.replay_events is not None else "channel",
-                         perfect_channel=self.perfect_channel, seed=self.seed, speed=self.speed,
-                         start_utc=start.isoformat().replace("+00:00", "Z"), start_s=self.clock.start, track_interval_s=self.track_interval_s,
-                         channel=dataclasses.asdict(self.scenario.channel), nodes=nodes, truth_ocean=self.truth_ocean())
-
-    def truth_ocean(self) -> dict:
-        """What the truth ocean is (the truth header's `truth_ocean`): the twin's description, or the frozen profile."""
-        if self.twin is not None:
-            return self.twin.describe()
-        ocean = self.scenario.ocean
-        if ocean.ctd_cast is not None:
-            return {"kind": "ctd_cast", "cast": ocean.ctd_cast, "frozen": True}
-        return {"kind": "vo_file" if ocean.vo_file else "profile_csv", "file": ocean.vo_file or ocean.profile_csv,
-                "weights": list(ocean.weights) if ocean.weights else None, "frozen": True}
-
-    def reported_position(self, name: str, t_s: float, xy: tuple[float, float]) -> tuple[float, float]:
-        """Where a node's GPS says it is at `t_s` (its true position `xy` plus the twin's GPS error; exact without a
-        twin): what a beacon broadcasts in its BeaconPing."""
-        if self.twin is None:
-            return xy
-        east, north = self.twin.gps.error_m(name, t_s)
-        return xy[0] + east, xy[1] + north
-
-    def _track(self) -> None:
-        now = self.now()
-        for node in self.nodes.values():
-            if node.moving:
-                x, y = node.spec.position(self._elapsed(now))
-                self.truth.write("track", t_s=now, node=node.spec.name, x_m=round(x, 3), y_m=round(y, 3))
-        self.schedule(now + self.track_interval_s, self._track)
-
     def _start_dead_reckoning(self) -> None:
         """Each node given a socket sends its dead-reckoning velocity there (hwsim/deadreckoning.py)."""
         for name, path in self.dead_reckoning_sockets.items():
@@ -485,108 +425,6 @@ class Simulator:
                 node.autopilot = BeaconAutopilot(self, node, offset)
                 node.autopilot.start()
         self._schedule_faults()
-
-    def _schedule_replay(self) -> None:
-        by_name = {name.lower(): node for name, node in self.nodes.items()}
-        events = sorted(self.replay_events, key=lambda e: _epoch(e.utc_time))
-        closing = _closing_speeds(events)
-        for event in events:
-            rx = by_name.get(event.rx_node.lower())
-            tx = by_name.get(event.tx_node.lower())
-            if rx is None or tx is None:
-                self.stats.replay_skipped += 1
-                continue
-            received = _epoch(event.utc_time)
-            tx_time = round(received - event.owtt_s)  # beacons transmitted on whole-second PPS edges
-            payload = self.codec.encode("BeaconPing", {"beacon_id": tx.spec.modem_id, "x": round(event.tx_x_m, 1),
-                                                       "y": round(event.tx_y_m, 1), "depth": event.tx_depth_m, "time": float(tx_time)})
-            packet = Packet("data", tx.spec.modem_id, BROADCAST, 0, (payload,), num_bytes=len(payload),
-                            duration_s=self.scenario.modem.packet_duration_s(0, len(payload)), tx_time=float(tx_time), origin=tx.spec.name)
-            self.schedule(tx_time + event.owtt_s, lambda r=rx, p=packet, e=event: self._replay_one(r, p, e, closing[id(e)]))
-
-    def _replay_arrival(self, node: Node, packet: Packet, event, tx_id: int, doppler_mps: float) -> Arrival:
-        """The recorded reception as the channel model sees it at the recorded geometry (depths and GPS positions of
-        the event, the link's excess loss, no fading: it was received)."""
-        tx_xy, rx_xy = (event.tx_x_m, event.tx_y_m), (event.rx_x_m, event.rx_y_m)
-        multipath = self.replay_channel.trace(tx_xy, event.tx_depth_m, rx_xy, event.rx_depth_m)
-        if multipath is None:  # the model has a shadow where the field had a path: spherical spreading stands in
-            slant = math.hypot(math.dist(tx_xy, rx_xy), event.rx_depth_m - event.tx_depth_m)
-            def one(value):
-                return np.array([value], dtype=float)
-
-            multipath = Multipath(one(event.owtt_s), one(20.0 * math.log10(slant)), one(1.0 / slant), one(0), one(0.0),
-                                  math.dist(tx_xy, rx_xy), slant)
-        start = packet.tx_time + multipath.first_delay_s
-        gain = 0.0 if self.perfect_channel else -self.scenario.excess_loss_db(packet.origin, node.spec.name)
-        arrival = Arrival(tx_id, packet, packet.origin, node.spec.name, multipath, tx_xy, rx_xy, self.scenario.channel.source_level_db,
-                          gain, doppler_mps, packet.duration_s, start, start + packet.duration_s, start + packet.duration_s + multipath.spread_s)
-        arrival.timed = int(np.argmin(np.abs(multipath.delay_s - event.owtt_s)))  # the arrival the field modem timed
-        return arrival
-
-    def _replay_one(self, node: Node, packet: Packet, event, doppler_mps: float) -> None:
-        """A recorded reception: the receiver reports it now, with the SNR, matched-filter and Doppler figures of the
-        channel model at the recorded geometry; the truth file gets its transmission and its geometry."""
-        self.stats.replayed += 1
-        tx_id = next(self._tx_ids)
-        arrival = self._replay_arrival(node, packet, event, tx_id, doppler_mps)
-        spec = node.modem.decode_spec(packet)
-        snr_db, sinr_db, noise_db = node.receiver.effective_sinr_db(arrival, spec)
-        outcome = Outcome("detected", "replay", (True,) * len(packet.frames), True, snr_db, sinr_db, noise_db, arrival.level_db,
-                          float(arrival.levels_db[arrival.timed]) - noise_db, doppler_mps)
-        node.modem.replay_reception(packet, event.owtt_s, outcome)
-        source = self.nodes[packet.origin].spec
-        self.truth.write("transmission", id=tx_id, t_s=packet.tx_time, node=source.name, modem_id=source.modem_id, kind=packet.kind,
-                         rate=packet.rate, src=packet.src, dest=packet.dest, num_bytes=packet.num_bytes, frames=len(packet.frames),
-                         duration_s=packet.duration_s, x_m=arrival.tx_xy[0], y_m=arrival.tx_xy[1], depth_m=event.tx_depth_m)
-        self._record(tx_id, packet, source.name, node.spec.name, "detected", "replay", arrival.tx_xy, arrival.rx_xy, source, node.spec,
-                     multipath=arrival.multipath, travel_time_s=event.owtt_s, toa_error_s=0.0, outcome=outcome, doppler_mps=doppler_mps)
-
-    def _schedule_faults(self) -> None:
-        faults, start = self.scenario.faults, self.clock.start
-        chosen = [n for n in self.nodes.values() if n.faulty]
-        for at in faults.reopen_pty_at_s:
-            self.schedule(start + at, lambda: self._reopen(chosen))
-        if faults.stall:
-            begin, length = faults.stall
-            self.schedule(start + begin, lambda: self._set_stalled(chosen, True))
-            self.schedule(start + begin + length, lambda: self._set_stalled(chosen, False))
-        if faults.lose_pps_at_s is not None:
-            self.schedule(start + faults.lose_pps_at_s, lambda: self._lose_pps(chosen, faults.clock_skew_ppm))
-        elif faults.clock_skew_ppm:
-            for node in chosen:
-                node.modem.clock.lose_pps(self.now(), faults.clock_skew_ppm)
-        if faults.garbage_line_interval_s > 0:
-            self.schedule(start + faults.garbage_line_interval_s, lambda: self._garbage(chosen))
-
-    def _event(self, nodes, what: str, detail=None) -> None:
-        for node in nodes:
-            self.truth.write("event", t_s=self.now(), node=node.spec.name, what=what, detail=detail)
-
-    def _reopen(self, nodes) -> None:
-        self._event(nodes, "reopen_pty")
-        for node in nodes:
-            self.selector.unregister(node.port.master)
-            node.port.reopen()
-            self.selector.register(node.port.master, selectors.EVENT_READ, node.spec.name)
-        self.write_port_map(self.map_path)
-
-    def _set_stalled(self, nodes, stalled: bool) -> None:
-        self._event(nodes, "stall" if stalled else "unstall")
-        for node in nodes:
-            node.port.stalled = stalled
-            if not stalled:
-                node.port.flush()
-
-    def _lose_pps(self, nodes, drift_ppm: float) -> None:
-        self._event(nodes, "lose_pps", {"drift_ppm": drift_ppm})
-        for node in nodes:
-            node.modem.clock.lose_pps(self.now(), drift_ppm)
-
-    def _garbage(self, nodes) -> None:
-        for node in nodes:
-            junk = bytes(self.rng.getrandbits(8) for _ in range(self.rng.randint(1, 40)))
-            node.port.write(junk + b"$CAGAR,not a real sentence*00\r\n")
-        self.schedule(self.now() + self.scenario.faults.garbage_line_interval_s, lambda: self._garbage(nodes))
 
     # --- running -----------------------------------------------------------------------------------------------------------
 
@@ -721,11 +559,6 @@ class Simulator:
         if self._thread is None or not self._thread.is_alive():
             self._finish_truth()
 
-    def _finish_truth(self) -> None:
-        if not self.truth.closed and self.truth.records:
-            self.truth.write("end", t_s=self.ended_at if self.ended_at is not None else self.now(), transmissions=self.stats.transmissions, receptions=self.stats.receptions)
-            self.truth.close()
-
     def close(self) -> None:
         for sender in self.dead_reckoning_senders.values():
             sender.close()
@@ -751,27 +584,3 @@ class Simulator:
         cpu = time.process_time() - self.stats.started_cpu
         simulated = self.clock.now() - self.clock.start
         return cpu / simulated * 3600.0 if simulated > 0 else float("nan")
-
-
-def _closing_speeds(events, window_s: float = 600.0) -> dict:
-    """Radial speed (m/s, positive closing) of each recorded event's link, from the GPS ranges of the link's
-    neighbouring events (central difference, neighbours within `window_s`); 0 when the link has no neighbour."""
-    by_link: dict = collections.defaultdict(list)
-    for event in events:
-        by_link[(event.tx_node, event.rx_node)].append((_epoch(event.utc_time), event.gps_range_m, event))
-    speeds = {}
-    for series in by_link.values():
-        for i, (t, _, event) in enumerate(series):
-            before = series[i - 1] if i > 0 and t - series[i - 1][0] <= window_s else series[i]
-            after = series[i + 1] if i + 1 < len(series) and series[i + 1][0] - t <= window_s else series[i]
-            span = after[0] - before[0]
-            speeds[id(event)] = -(after[1] - before[1]) / span if span > 0 else 0.0
-    return speeds
-
-
-def _round(value, digits: int = 2):
-    return None if value is None else round(float(value), digits)
-
-
-def _epoch(utc_text: str) -> float:
-    return dt.datetime.fromisoformat(utc_text.replace("Z", "+00:00")).timestamp()
