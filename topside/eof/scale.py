@@ -21,10 +21,11 @@ from __future__ import annotations
 import time
 
 from .build import (
-    EofBuild, assemble, decompose_gram, finish_shapes, kde_density, make_kde_plan, make_plan, task_kde,
-    task_level_stats, task_mean_gram, task_weight_stats,
+    EofBuild, assemble, decompose_gram, finish_shapes, make_plan, task_kde, task_level_stats, task_mean_gram,
+    task_weight_stats,
 )
 from .errors import BuildConfigError, EofError
+from .kde import kde_density, make_kde_plan
 
 __all__ = ["build_on_dask", "LOCAL_SCHEDULERS"]
 
