@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from codec.nmea import LineFramer, build, encode_line, interpret, parse
 
-from .modem import BROADCAST
+from .packets import BROADCAST
 
 
 class BeaconAutopilot:

@@ -91,7 +91,7 @@ def _link_success(sim, tx: str, rx: str, excess_db: float, draws: list, seed: in
     with a noise process of its own, seeded alike on every call (common random numbers across trial losses)."""
     from .channel import band_noise_db
     from .fading import Noise
-    from .modem import Packet
+    from .packets import Packet
     from .receiver import Arrival, Receiver
 
     source, node = sim.nodes[tx].spec, sim.nodes[rx]

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .channel import Multipath
-from .modem import BROADCAST, Packet
+from .packets import BROADCAST, Packet
 from .receiver import Arrival, Outcome
 
 if TYPE_CHECKING:  # annotations only: sim.py imports this module

@@ -50,7 +50,8 @@ from .clock import SimClock
 from .deadreckoning import DeadReckoningSensor, DeadReckoningSpec, SocketLineSender
 from .errors import ScenarioError
 from .fading import LinkFading, Noise, stream
-from .modem import MicroModem, Packet
+from .modem import MicroModem
+from .packets import Packet
 from .ptys import PtyPort
 from .receiver import Arrival, Outcome, Receiver
 from .scenario import NodeSpec, Scenario, beacon_offsets
