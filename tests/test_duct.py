@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from topside.eof.duct import DuctConfig, analyse_profiles, duct_metrics, kappa_class, summarise
-from topside.eof.readers import open_source
+from topside.eof import open_source
 from vocli import main
 
 
