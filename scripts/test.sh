@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
-# Set up, then run the whole test suite (12-17 minutes on 2 cores; see README).
+# Set up, then run the whole test suite (11-17 minutes on 2 cores; see README). It prints how long it took.
 set -euo pipefail
+started=$SECONDS
+trap 'echo "scripts/test.sh: $(( (SECONDS - started) / 60 )) min $(( (SECONDS - started) % 60 )) s" >&2' EXIT
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 # The tmux test of the console drives a real terminal; install tmux where we may (CI runs as root on Debian).

@@ -45,15 +45,19 @@ def test_half_duplex_a_transmitting_modem_hears_nothing(tmp_path):
             bravo.wait_for("$CADRQ", count=frame)
             bravo.send("$CCTXD,2,1,0," + "ab" * 64)
         bravo.wait_for("$CATXP")
-        alpha.send("$CCTXD,1,2,0,c0ffee")  # alpha answers at once: its cycle init reaches bravo while bravo transmits
+        # alpha starts a cycle at once: its cycle init (a short mini-packet) reaches bravo while bravo transmits. Its
+        # data waits for the $CADRQ, so alpha is off the air when bravo's packet reaches it 1.5 s later (queued before,
+        # its data packet would already be on the air then, and alpha would not even hear the packet start).
         alpha.send("$CCCYC,0,1,2,0,0,1")
+        alpha.wait_for("$CADRQ")
         alpha.wait_for("$CARXP,1", timeout_s=15)  # bravo's long packet is arriving ...
-        alpha.send("$CCMPC,1,2")  # ... and alpha transmits over it
-        alpha.wait_for("$CAMPC,1,2")
+        alpha.send("$CCTXD,1,2,0,c0ffee")  # ... and alpha's data goes on the air over it
+        alpha.wait_for("$CAXST", count=2)  # the cycle init's and the data's
         time.sleep(2.0)
         alpha.poll()
         bravo.poll()
-    assert not [line_ for line_ in bravo.lines if line_.startswith(("$CACYC,0,1,2", "$CARXD,1,2"))]  # (alpha's ping may be heard)
+    # bravo was on the air when alpha's cycle init arrived (alpha's data comes as bravo stops: heard or not, by timing)
+    assert not [line_ for line_ in bravo.lines if line_.startswith("$CACYC,0,1,2")]
     at_bravo = {r["kind"]: (r["fate"], r["reason"]) for r in _receptions(truth_path, "bravo")}
     assert at_bravo["cycle_init"] == ("half_duplex", "transmitting")
     at_alpha = {r["kind"]: (r["fate"], r["reason"]) for r in _receptions(truth_path, "alpha")}
