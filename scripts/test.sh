@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Set up, then run the whole test suite (11-17 minutes on 2 cores; see README). It prints how long it took.
+# Set up, then run the whole test suite (11-17 minutes on 2 cores, plus the set-up on a fresh machine; see README).
+# It prints how long it all took.
 set -euo pipefail
 started=$SECONDS
 trap 'echo "scripts/test.sh: $(( (SECONDS - started) / 60 )) min $(( (SECONDS - started) % 60 )) s" >&2' EXIT
