@@ -52,7 +52,7 @@ from .state import (BAD_STATE_POLICIES, COMMAND_MESSAGES, DEFAULT_KDE_MARGIN, SE
 
 __all__ = ["Decision", "EnvironmentKeeper"]
 
-log = logging.getLogger("onboard.daemon.state")
+log = logging.getLogger("onboard.daemon.state")  # the name its records had before the keeper left state.py: log filters use it
 
 
 @dataclass(frozen=True)
