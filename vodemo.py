@@ -128,7 +128,7 @@ class _Progress:
 
     def __init__(self, run: Path, log, start_s: float, speed: float, wall_start_s: float):
         self.run, self.log, self.start_s, self.speed, self.wall_start_s = run, log, start_s, speed, wall_start_s
-        self.truth_offset, self.owtts, self.ranges, self.navs = 0, 0, 0, 0
+        self.truth_offset, self.detected, self.ranges, self.navs = 0, 0, 0, 0
         self.errors: list[float] = []
         self.sock: socket.socket | None = None
         self.buffer = b""
@@ -151,7 +151,7 @@ class _Progress:
             except ValueError:
                 continue
             if (record.get("type"), record.get("rx_node"), record.get("kind"), record.get("fate")) == ("reception", "vehicle", "cycle_init", "detected"):
-                self.owtts += 1
+                self.detected += 1
 
     def _read_socket(self) -> None:
         if self.sock is None:
@@ -192,7 +192,7 @@ class _Progress:
         self.shown = minute
         self._read_truth()
         self._read_socket()
-        self.log(f"  simulated minute {minute:>3}: {self.owtts} beacon pings heard by the vehicle, {self.ranges} ranges,"
+        self.log(f"  simulated minute {minute:>3}: {self.detected} packets detected at the vehicle (hwsim truth), {self.ranges} ranges,"
                  f" {self.navs} position fixes{note}")
 
     def close(self) -> None:
